@@ -1,0 +1,85 @@
+"""Interpolation along time: SLERP of rotations, linear for vectors, gap filling.
+
+Sequences are time-first: rotations (T, ..., 3) axis-angle, vectors (T, ..., D),
+and a validity mask (T,). Gaps between valid frames are interpolated; frames
+before the first and after the last valid frame hold the nearest valid value.
+"""
+
+from __future__ import annotations
+
+import roma
+import torch
+
+from handmotion.geometry.checks import check_shape
+from handmotion.geometry.rotations import axis_angle_to_quat_xyzw, quat_xyzw_to_axis_angle
+
+
+def slerp_axis_angle(aa0: torch.Tensor, aa1: torch.Tensor, alpha: torch.Tensor) -> torch.Tensor:
+    """Spherical interpolation between (..., 3) axis-angles at fractions ``alpha`` (...)
+    in [0, 1], along the shorter arc."""
+    q0 = axis_angle_to_quat_xyzw(aa0)
+    q1 = axis_angle_to_quat_xyzw(aa1)
+    q1 = torch.where(((q0 * q1).sum(-1, keepdim=True) < 0), -q1, q1)
+    dot = (q0 * q1).sum(-1, keepdim=True).clamp(-1.0, 1.0)
+    theta = torch.acos(dot)
+    a = alpha[..., None].to(q0.dtype)
+    sin_t = torch.sin(theta)
+    small = sin_t < 1e-6
+    w0 = torch.where(small, 1.0 - a, torch.sin((1.0 - a) * theta) / torch.where(small, torch.ones_like(sin_t), sin_t))
+    w1 = torch.where(small, a, torch.sin(a * theta) / torch.where(small, torch.ones_like(sin_t), sin_t))
+    q = roma.quat_normalize(w0 * q0 + w1 * q1)
+    return quat_xyzw_to_axis_angle(q)
+
+
+def _neighbours(valid: torch.Tensor, times: torch.Tensor | None) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+    """For each frame: index of the previous and next valid frame and the fraction between them."""
+    check_shape(valid, ("T",), "valid")
+    T = valid.shape[0]
+    if not bool(valid.any()):
+        raise ValueError("cannot interpolate: no valid frame in the sequence")
+    idx = torch.arange(T, device=valid.device)
+    t = idx.to(torch.float64) if times is None else times.to(torch.float64)
+    big = torch.full_like(idx, T)
+    prev = torch.where(valid, idx, torch.full_like(idx, -1)).cummax(0).values
+    nxt = torch.where(valid, idx, big).flip(0).cummin(0).values.flip(0)
+    first, last = int(idx[valid][0]), int(idx[valid][-1])
+    prev = torch.where(prev < 0, torch.full_like(prev, first), prev)
+    nxt = torch.where(nxt >= T, torch.full_like(nxt, last), nxt)
+    span = t[nxt] - t[prev]
+    alpha = torch.where(span > 0, (t - t[prev]) / torch.where(span > 0, span, torch.ones_like(span)), torch.zeros_like(span))
+    return prev, nxt, alpha.clamp(0.0, 1.0)
+
+
+def fill_gaps_axis_angle(rotations: torch.Tensor, valid: torch.Tensor, times: torch.Tensor | None = None) -> torch.Tensor:
+    """SLERP over invalid frames of (T, ..., 3) axis-angle rotations; ``times`` (T,)
+    optional time stamps (default: frame indices). Valid frames are returned unchanged."""
+    if rotations.dim() < 2 or rotations.shape[0] != valid.shape[0] or rotations.shape[-1] != 3:
+        raise ValueError(f"rotations: expected shape ({valid.shape[0]}, ..., 3), got {tuple(rotations.shape)}")
+    prev, nxt, alpha = _neighbours(valid, times)
+    extra = rotations.dim() - 2
+    a = alpha.to(rotations.dtype).reshape(-1, *([1] * extra)).expand(rotations.shape[:-1])
+    out = slerp_axis_angle(rotations[prev], rotations[nxt], a)
+    return torch.where(valid.reshape(-1, *([1] * (extra + 1))), rotations, out)
+
+
+def fill_gaps_linear(values: torch.Tensor, valid: torch.Tensor, times: torch.Tensor | None = None) -> torch.Tensor:
+    """Linear interpolation over invalid frames of (T, ...) values; holds at the ends."""
+    if values.shape[0] != valid.shape[0]:
+        raise ValueError(f"values: expected {valid.shape[0]} frames, got shape {tuple(values.shape)}")
+    prev, nxt, alpha = _neighbours(valid, times)
+    a = alpha.to(values.dtype).reshape(-1, *([1] * (values.dim() - 1)))
+    out = (1.0 - a) * values[prev] + a * values[nxt]
+    return torch.where(valid.reshape(-1, *([1] * (values.dim() - 1))), values, out)
+
+
+def resample_times(src_times: torch.Tensor, dst_times: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+    """For each destination time (M,), the bracketing source indices i0, i1 (M,) and the
+    fraction alpha (M,) between them; destination times outside the source range hold
+    the end value. ``src_times`` (T,) must be increasing."""
+    check_shape(src_times, ("T",), "src_times")
+    i1 = torch.searchsorted(src_times.contiguous(), dst_times.contiguous(), right=False).clamp(0, len(src_times) - 1)
+    i0 = (i1 - 1).clamp(min=0)
+    t0, t1 = src_times[i0], src_times[i1]
+    span = t1 - t0
+    alpha = torch.where(span > 0, (dst_times - t0) / torch.where(span > 0, span, torch.ones_like(span)), torch.ones_like(span))
+    return i0, i1, alpha.clamp(0.0, 1.0)
