@@ -26,8 +26,9 @@ def umeyama(
 
     Returns:
         scale (...), R (..., 3, 3) a proper rotation, t (..., 3). With
-        ``with_scale=False`` the scale is 1 (rigid Procrustes). Problems with fewer
-        than one weighted point return the identity.
+        ``with_scale=False`` the scale is 1 (rigid Procrustes). Problems whose
+        weighted source points have no spread (none or one point) return scale 1,
+        R identity and the translation between the centroids (zero with no points).
     """
     check_shape(source, ("...", "N", 3), "source")
     check_shape(target, source.shape, "target")
@@ -42,12 +43,14 @@ def umeyama(
     d = torch.sign(torch.linalg.det(U @ Vh))
     d = torch.where(d == 0, torch.ones_like(d), d)
     D = torch.diag_embed(torch.stack([torch.ones_like(d), torch.ones_like(d), d], dim=-1))
-    R = U @ D @ Vh
+    var_s = (w * (xs**2).sum(-1)).sum(-1) / wsum[..., 0]
+    degenerate = var_s == 0
+    eye = torch.eye(3, dtype=source.dtype, device=source.device)
+    R = torch.where(degenerate[..., None, None], eye, U @ D @ Vh)
+    scale = torch.ones_like(var_s)
     if with_scale:
-        var_s = (w * (xs**2).sum(-1)).sum(-1) / wsum[..., 0]
-        scale = (S * torch.diagonal(D, dim1=-2, dim2=-1)).sum(-1) / var_s.clamp(min=1e-12)
-    else:
-        scale = torch.ones(source.shape[:-2], dtype=source.dtype, device=source.device)
+        fitted = (S * torch.diagonal(D, dim1=-2, dim2=-1)).sum(-1) / var_s.clamp(min=1e-12)
+        scale = torch.where(degenerate, scale, fitted)
     t = mu_t - scale[..., None] * (R @ mu_s[..., None])[..., 0]
     return scale, R, t
 
