@@ -1,1 +1,5 @@
-"""handmotion.motion."""
+"""Hand motion: the HandMotion container, datasets, inverse kinematics, the procedural generator, prior features."""
+
+from handmotion.motion.motion import HandMotion
+
+__all__ = ["HandMotion"]
