@@ -209,12 +209,19 @@ class HandModel(nn.Module):
         16 joints and the five fingertip vertices are skinned on their own.
         """
         rotmats, betas, transl = self._inputs(global_orient, hand_pose, betas, transl)
+        return self.joints_from_rotmats(rotmats, betas, transl)
+
+    def joints_from_rotmats(
+        self, rotmats: torch.Tensor, betas: torch.Tensor, transl: torch.Tensor | None = None
+    ) -> torch.Tensor:
+        """``joints_only`` on local rotation matrices (..., 16, 3, 3) (root first, then the
+        15 MANO-order joints), for callers that already hold matrices (the fitter)."""
+        check_shape(rotmats, ("...", NUM_JOINTS, 3, 3), "rotmats")
         betas = betas.to(rotmats.dtype)
         rest = self.rest_joints(betas)
         posed, global_rotmats = forward_kinematics(rest, rotmats, self._parents)
         tips = self.fingertip_vertex_ids
-        tip_rest = self._like("v_template", rotmats)[tips]
-        tip_rest = tip_rest + shape_blend(betas, self._like("shapedirs", rotmats)[tips])
+        tip_rest = self._like("v_template", rotmats)[tips] + shape_blend(betas, self._like("shapedirs", rotmats)[tips])
         if self.has_pose_correctives:
             tip_rest = tip_rest + pose_blend(rotmats, self._like("posedirs", rotmats)[tips])
         tip_pos = skin_vertices(tip_rest, self._like("weights", rotmats)[tips], global_rotmats, posed, rest)

@@ -1,0 +1,121 @@
+"""``fit``: observations of one hand track -> fitted HandMotion (Python API).
+
+Left hands are mirrored to right hands at this boundary and back (DESIGN.md): the
+prior and the optimiser only ever see right hands.
+"""
+
+from __future__ import annotations
+
+import logging
+from dataclasses import dataclass
+
+import numpy as np
+import torch
+
+from handmotion.fit.config import FitConfig, config_to_dict, preset
+from handmotion.fit.init import Initialization, initialize
+from handmotion.fit.optimize import StageReport, run_stages
+from handmotion.hand.mirror import mirror_axis_angle, mirror_points
+from handmotion.motion.motion import HandMotion
+from handmotion.observe.observations import Observations
+
+log = logging.getLogger(__name__)
+
+#: Methods that need a motion prior, and the prior kind each one uses.
+PRIOR_KIND = {"hmp": "vae", "pca": "pca", "gmm": "gmm", "no-prior": "none"}
+
+
+@dataclass
+class FitResult:
+    """The fitted motion (same side and frame rate as the observations), the
+    initialisation it started from, and one report per stage (loss history, time)."""
+
+    motion: HandMotion
+    init: Initialization
+    stages: list[StageReport]
+    config: FitConfig
+
+    @property
+    def history(self) -> dict[str, list[dict[str, float]]]:
+        return {s.name: s.history for s in self.stages}
+
+
+def mirror_observations(obs: Observations) -> Observations:
+    """The observations of the mirrored hand seen by the same camera: camera-frame x is
+    negated, so a pixel (u, v) maps to (2 cx + 2 s (v - cy) / fy - u, v); 3D inputs are
+    mirrored with the DESIGN.md pair. Its own inverse."""
+    K = obs.K
+    kp = obs.keypoints2d_px.copy()
+    u, v = kp[..., 0], kp[..., 1]
+    kp[..., 0] = 2 * K[0, 2] + 2 * K[0, 1] * (v - K[1, 2]) / K[1, 1] - u
+    kp[~obs.present] = 0.0
+
+    def m_aa(a):
+        return None if a is None else mirror_axis_angle(torch.from_numpy(a)).numpy()
+
+    def m_pt(a):
+        return None if a is None else mirror_points(torch.from_numpy(a)).numpy()
+
+    return obs.replace(
+        keypoints2d_px=kp, side="right" if obs.side == "left" else "left",
+        landmarks3d=m_pt(obs.landmarks3d), init_global_orient=m_aa(obs.init_global_orient),
+        init_hand_pose=m_aa(obs.init_hand_pose), init_transl=m_pt(obs.init_transl),
+    )
+
+
+def _resolve_prior(prior, method: str):
+    kind = PRIOR_KIND.get(method)
+    if kind is None:
+        return None
+    from handmotion.prior import load_prior
+
+    if prior is None:
+        return load_prior("default" if kind == "vae" else kind)
+    if isinstance(prior, str):
+        return load_prior(prior)
+    return prior
+
+
+def fit(
+    observations: Observations,
+    prior=None,
+    config: FitConfig | None = None,
+    model=None,
+    progress: bool = False,
+    dtype: torch.dtype = torch.float32,
+) -> FitResult:
+    """Fit one hand track.
+
+    Args:
+        observations: the track's evidence (any side, any frame rate).
+        prior: a MotionPrior, a checkpoint path/name for ``load_prior``, or None for the
+            shipped prior of the kind ``config.method`` needs.
+        config: FitConfig (default: ``preset("default")``); ``config.method`` picks the
+            baseline or the full method.
+        model: a right-hand HandModel (default: the built-in ``openhand``).
+        progress: show progress bars.
+
+    Returns:
+        FitResult whose ``motion`` has the observations' side and frame rate.
+    """
+    from handmotion.hand import load_hand_model
+
+    config = config or preset("default")
+    torch.manual_seed(config.seed)
+    model = model or load_hand_model("openhand", side="right")
+    if getattr(model, "side", "right") != "right":
+        raise ValueError("fit works on right-hand models (left hands are mirrored in and out); pass the right model")
+    obs = mirror_observations(observations) if observations.side == "left" else observations
+    prior = _resolve_prior(prior, config.method)
+    init = initialize(obs, model, fill_gaps=config.method != "per-frame")
+    params, reports = run_stages(obs, init, model, prior, config, progress=progress, dtype=dtype)
+    motion = HandMotion(
+        **{k: v.detach().cpu().to(torch.float64) for k, v in params.items()}, fps=obs.fps, side="right",
+        valid=torch.from_numpy(np.asarray(obs.present)),
+        confidence=torch.from_numpy(obs.confidence.mean(-1)),
+        meta={"fit_config": config_to_dict(config), "init_source": init.source, "track_id": obs.track_id,
+              "first_frame": int(obs.meta.get("first_frame", 0))},
+    )
+    if observations.side == "left":
+        motion = motion.mirrored()
+    return FitResult(motion=motion, init=init, stages=reports, config=config)

@@ -1,0 +1,137 @@
+"""Fitting configuration: stage configs (frozen dataclasses) and named presets.
+
+The fitter is a list of stages run through one loop (fit/optimize.py). A stage names
+the variables it frees, its iterations, learning rate schedule and loss weights.
+Loss weights live here, never in function defaults.
+
+Presets
+-------
+``paper``: the coefficients of the paper's Table "Multi-stage optimization loss
+coefficients" (Duran et al. 2024, Tab. 2): stage 1 lambda_o=3, lambda_tr=1,
+lambda_os=1, lambda_ts=5, lambda_beta=3, lambda_2D=0.05; stage 2 lambda_o=2,
+lambda_tr=1, lambda_os=1, lambda_beta=10, lambda_2D=0.05, lambda_MP=300 (no
+translation smoothness listed for stage 2, so 0). Iterations, lr 0.05, the
+StepLR(200, 0.7) schedule and gradient clipping at 5 are the authors' code's.
+
+``default``: the paper's weights, with the iteration budget of ``fast_iterations``
+chosen by measurement (docs/fitting.md) so that 300 frames fit in under 10 s on
+2 CPU cores.
+
+Normalisation (the authors' code, whose weights these are): data and smoothness
+terms are means over frames, the 2D term sums over the 21 joints and averages over
+frames, the prior term is the prior's ``latent_nll`` averaged over windows.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass
+
+#: Variables a stage may free.
+VARIABLES = ("global_orient", "transl", "betas", "latent")
+
+#: What the pose comes from, i.e. the baseline switch (one per row of the paper's ablation).
+METHODS = ("per-frame", "slerp", "stage1", "no-prior", "pca", "gmm", "hmp")
+
+
+@dataclass(frozen=True)
+class LossWeights:
+    """Coefficients of the objective's terms (the paper's lambdas)."""
+
+    orient: float = 0.0  # lambda_o: squared geodesic distance to the initial orientation
+    transl: float = 0.0  # lambda_tr: squared distance to the initial translation (m^2)
+    shape: float = 0.0  # lambda_beta: |betas|^2
+    orient_smooth: float = 0.0  # lambda_os: (fps * geodesic(R_t+1, R_t))^2 / 2
+    transl_smooth: float = 0.0  # lambda_ts: (fps * |tau_t+1 - tau_t|)^2 / 2 (m^2/s^2)
+    kp2d: float = 0.0  # lambda_2D: confidence-weighted Geman-McClure of the reprojection error (px^2)
+    prior: float = 0.0  # lambda_MP: the prior's negative log-likelihood of the latent
+    pose_smooth: float = 0.0  # the "no prior" baseline's smoothness of the local pose (rad^2/s^2)
+
+
+@dataclass(frozen=True)
+class StageConfig:
+    """One optimisation stage: which variables move, for how long, under which weights."""
+
+    name: str
+    variables: tuple[str, ...]
+    iterations: int
+    lr: float
+    weights: LossWeights
+    lr_step: int = 200  # StepLR step (iterations)
+    lr_gamma: float = 0.7  # StepLR factor
+    grad_clip: float = 5.0  # max gradient norm
+    max_restarts: int = 3  # NaN/divergence guard: restarts at half the learning rate
+
+    def __post_init__(self) -> None:
+        unknown = [v for v in self.variables if v not in VARIABLES]
+        if unknown:
+            raise ValueError(f"stage {self.name!r}: unknown variables {unknown}; choose from {VARIABLES}")
+        if self.iterations < 0 or self.lr <= 0:
+            raise ValueError(f"stage {self.name!r}: iterations must be >= 0 and lr > 0")
+
+
+@dataclass(frozen=True)
+class FitConfig:
+    """Everything the fitter needs besides the observations and the prior."""
+
+    stages: tuple[StageConfig, ...]
+    method: str = "hmp"
+    gm_sigma_px: float = 40.0  # Geman-McClure scale; the authors' code uses 40 px
+    window: int = 128  # frames per prior window at the prior's rate
+    overlap: int = 16  # frames shared by neighbouring windows (authors' code: 16)
+    seed: int = 0
+    preset: str = "custom"
+
+    def __post_init__(self) -> None:
+        if self.method not in METHODS:
+            raise ValueError(f"method must be one of {METHODS}, got {self.method!r}")
+        if not 0 <= self.overlap < self.window:
+            raise ValueError(f"overlap must be in [0, window), got {self.overlap} for window {self.window}")
+
+    def with_method(self, method: str) -> "FitConfig":
+        return dataclasses.replace(self, method=method)
+
+
+def paper_stages(iterations: tuple[int, int] = (400, 400), lr: float = 0.05) -> tuple[StageConfig, StageConfig]:
+    """The paper's two stages (Tab. 2 coefficients) with the given iteration counts."""
+    stage1 = StageConfig(
+        name="stage1",
+        variables=("global_orient", "transl", "betas"),
+        iterations=iterations[0],
+        lr=lr,
+        weights=LossWeights(orient=3.0, transl=1.0, orient_smooth=1.0, transl_smooth=5.0, shape=3.0, kp2d=0.05),
+    )
+    stage2 = StageConfig(
+        name="stage2",
+        variables=("global_orient", "transl", "betas", "latent"),
+        iterations=iterations[1],
+        lr=lr,
+        # pose_smooth is used only by the "no-prior" baseline, in place of the likelihood.
+        weights=LossWeights(orient=2.0, transl=1.0, orient_smooth=1.0, shape=10.0, kp2d=0.05, prior=300.0, pose_smooth=1.0),
+    )
+    return stage1, stage2
+
+
+#: Iterations per stage of the ``default`` and ``fast`` presets (measured in docs/fitting.md).
+DEFAULT_ITERATIONS = (150, 250)
+FAST_ITERATIONS = (60, 120)
+
+
+def preset(name: str = "default", method: str = "hmp", seed: int = 0) -> FitConfig:
+    """A named configuration: ``paper`` (the paper's weights and the authors' 400+400
+    iterations), ``default`` (paper weights, measured iteration budget) or ``fast``."""
+    iters = {"paper": (400, 400), "default": DEFAULT_ITERATIONS, "fast": FAST_ITERATIONS}
+    if name not in iters:
+        raise ValueError(f"unknown preset {name!r}; choose from {sorted(iters)}")
+    return FitConfig(stages=paper_stages(iters[name]), method=method, seed=seed, preset=name)
+
+
+def config_to_dict(config: FitConfig) -> dict:
+    """JSON-ready description of a config (written into every result)."""
+    return dataclasses.asdict(config)
+
+
+__all__ = [
+    "VARIABLES", "METHODS", "LossWeights", "StageConfig", "FitConfig", "paper_stages", "preset",
+    "config_to_dict", "DEFAULT_ITERATIONS", "FAST_ITERATIONS",
+]

@@ -1,0 +1,84 @@
+"""Loss terms of the fitting objective (paper, section "Latent Optimization").
+
+Pure functions of tensors. Time is the first axis of per-frame inputs; masks are
+bool (T,) or (T, J) with True = evidence present. Every term is a mean over the
+frames (or frame pairs) it covers, so that a masked frame contributes nothing and
+the weights of fit/config.py keep their meaning for any sequence length.
+"""
+
+from __future__ import annotations
+
+import torch
+
+from handmotion.geometry.camera import project_points
+from handmotion.geometry.rotations import geodesic_distance
+
+
+def _masked_mean(values: torch.Tensor, mask: torch.Tensor | None) -> torch.Tensor:
+    """Mean of (T, ...) ``values`` over frames where ``mask`` (T,) is True (0 if none)."""
+    if mask is None:
+        return values.mean() if values.numel() else values.sum()
+    m = mask.to(values.dtype).reshape(mask.shape + (1,) * (values.dim() - mask.dim()))
+    denom = (m.expand_as(values).sum()).clamp(min=1.0)
+    return (values * m).sum() / denom
+
+
+def geman_mcclure(sq_residual: torch.Tensor, sigma: float) -> torch.Tensor:
+    """Geman-McClure robust cost of a squared residual r^2 (Geman & McClure 1987):
+    ``sigma^2 r^2 / (sigma^2 + r^2)``, same units as r^2, saturating at sigma^2."""
+    s2 = sigma * sigma
+    return s2 * sq_residual / (s2 + sq_residual)
+
+
+def keypoint_reprojection_loss(
+    joints_cam: torch.Tensor, keypoints2d_px: torch.Tensor, confidence: torch.Tensor, K: torch.Tensor, sigma_px: float
+) -> torch.Tensor:
+    """L_2D: sum over the 21 joints of ``confidence^2 * GM(|Pi(J) - x|)`` averaged over frames.
+
+    Args:
+        joints_cam: (T, 21, 3) joints in the camera frame, metres.
+        keypoints2d_px: (T, 21, 2) detected keypoints, pixels.
+        confidence: (T, 21) in [0, 1]; 0 means no evidence (no gradient flows from it).
+        K: (3, 3) intrinsics.
+        sigma_px: Geman-McClure scale in pixels.
+
+    The confidence is squared as in the authors' code (weights in fit/config.py assume it).
+    """
+    proj = project_points(joints_cam, K)
+    sq = ((proj - keypoints2d_px) ** 2).sum(-1)
+    w = confidence**2
+    per_frame = (w * geman_mcclure(sq, sigma_px)).sum(-1)
+    frames = confidence.amax(-1) > 0
+    return _masked_mean(per_frame, frames)
+
+
+def orientation_data_loss(rotmat: torch.Tensor, rotmat_init: torch.Tensor, mask: torch.Tensor | None) -> torch.Tensor:
+    """L_o: mean squared geodesic distance (rad^2) between (T, 3, 3) orientations and
+    their initial values, over frames where ``mask`` (T,) holds an initial estimate."""
+    return _masked_mean(geodesic_distance(rotmat, rotmat_init) ** 2, mask)
+
+
+def translation_data_loss(transl: torch.Tensor, transl_init: torch.Tensor, mask: torch.Tensor | None) -> torch.Tensor:
+    """L_tr: mean squared distance (m^2) of (T, 3) translations to their initial values."""
+    return _masked_mean(((transl - transl_init) ** 2).sum(-1), mask)
+
+
+def shape_prior_loss(betas: torch.Tensor) -> torch.Tensor:
+    """L_beta: |betas|^2 for (..., 10) shape coefficients (summed over leading dims)."""
+    return (betas**2).sum()
+
+
+def rotation_smoothness_loss(rotmat: torch.Tensor, fps: float) -> torch.Tensor:
+    """L_os: mean over consecutive frames of ``(fps * geodesic(R_t+1, R_t))^2 / 2`` for
+    (T, ..., 3, 3) rotations (rad^2/s^2; the extra dims are averaged too)."""
+    if rotmat.shape[0] < 2:
+        return rotmat.sum() * 0.0
+    d = geodesic_distance(rotmat[1:], rotmat[:-1]) * fps
+    return 0.5 * (d**2).mean()
+
+
+def translation_smoothness_loss(transl: torch.Tensor, fps: float) -> torch.Tensor:
+    """L_ts: mean over consecutive frames of ``|fps * (tau_t+1 - tau_t)|^2 / 2`` (m^2/s^2)."""
+    if transl.shape[0] < 2:
+        return transl.sum() * 0.0
+    return 0.5 * (((transl[1:] - transl[:-1]) * fps) ** 2).sum(-1).mean()

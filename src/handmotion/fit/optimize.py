@@ -1,0 +1,252 @@
+"""The multi-stage optimiser: one loop that runs a list of stage configs.
+
+Variables (right hand, one track): per-frame global orientation (6D, as the
+authors' code) and translation, one ``betas`` per track, and the prior's latent
+codes, one per window (fit/windows.py). The local pose comes from the method:
+
+- ``per-frame`` / ``slerp`` / ``stage1``: the initial per-frame pose, held fixed;
+- ``hmp`` / ``pca`` / ``gmm``: decoded from the prior's latent over the windows,
+  stitched, and interpolated from the prior's 30-fps grid to the frame times;
+- ``no-prior``: the pose itself is the variable (the "none" prior), with a pose
+  smoothness term instead of a likelihood.
+
+Frames and joints without evidence carry zero confidence, so the 2D term gives
+them no gradient; the orientation/translation data terms only count frames with
+an initial estimate. What fills the gaps is the prior (or smoothness).
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+import time
+from dataclasses import dataclass, field
+
+import torch
+from tqdm.auto import tqdm
+
+from handmotion.fit import losses
+from handmotion.fit.config import FitConfig, StageConfig
+from handmotion.fit.init import Initialization
+from handmotion.fit.windows import WindowLayout, make_layout, split_windows, stitch_rotmats
+from handmotion.geometry.interpolate import resample_times, slerp_axis_angle
+from handmotion.geometry.rotations import (
+    axis_angle_to_rotmat,
+    rot6d_to_rotmat,
+    rotmat_to_axis_angle,
+    rotmat_to_rot6d,
+)
+from handmotion.observe.observations import Observations
+
+log = logging.getLogger(__name__)
+
+#: A stage whose loss exceeds its starting loss by this factor is treated as diverged.
+DIVERGENCE_FACTOR = 1e3
+
+
+@dataclass
+class StageReport:
+    """What one stage did: per-iteration loss terms, wall time, restarts."""
+
+    name: str
+    history: list[dict[str, float]] = field(default_factory=list)
+    seconds: float = 0.0
+    restarts: int = 0
+    final_lr: float = 0.0
+
+    @property
+    def final(self) -> dict[str, float]:
+        return self.history[-1] if self.history else {}
+
+
+class _Problem:
+    """Holds the tensors of one track's fit and evaluates the objective."""
+
+    def __init__(self, obs: Observations, init: Initialization, model, prior, config: FitConfig, dtype: torch.dtype):
+        self.obs, self.model, self.prior, self.config = obs, model, prior, config
+        self.dtype = dtype
+        self.device = model.v_template.device  # device and dtype come from the inputs
+        self.fps = obs.fps
+        self.K = torch.tensor(obs.K, dtype=dtype, device=self.device)
+        self.keypoints = torch.tensor(obs.keypoints2d_px, dtype=dtype, device=self.device)
+        self.confidence = torch.tensor(obs.confidence, dtype=dtype, device=self.device)
+        m = init.motion.to(dtype, self.device)
+        self.init_present = init.present.to(self.device)
+        self.orient_init = axis_angle_to_rotmat(m.global_orient)
+        self.transl_init = m.transl.clone()
+        self.pose_init_aa = m.hand_pose.clone()
+        self.pose_init = axis_angle_to_rotmat(m.hand_pose)
+        self.vars: dict[str, torch.Tensor] = {
+            "global_orient": rotmat_to_rot6d(self.orient_init).clone().requires_grad_(True),
+            "transl": m.transl.clone().requires_grad_(True),
+            "betas": m.betas.clone().requires_grad_(True),
+        }
+        self.uses_prior = config.method in ("hmp", "pca", "gmm", "no-prior")
+        if self.uses_prior:
+            self._setup_prior(m.hand_pose)
+
+    # --- prior plumbing --------------------------------------------------------------------
+    def _setup_prior(self, pose_aa: torch.Tensor) -> None:
+        prior_fps = float(self.prior.fps)
+        t_obs = torch.as_tensor(self.obs.timestamps, dtype=torch.float64)
+        t_obs = t_obs - t_obs[0]
+        n_grid = int(math.floor(float(t_obs[-1]) * prior_fps + 1e-6)) + 1
+        t_grid = torch.arange(n_grid, dtype=torch.float64) / prior_fps
+        self.same_grid = n_grid == len(t_obs) and torch.allclose(t_grid, t_obs, atol=1e-4 / prior_fps)
+        if not self.same_grid:
+            # grid -> frame times (decoded pose), frame times -> grid (initial latent)
+            g0, g1, ga = resample_times(t_grid, t_obs)
+            self.g0, self.g1, self.g_alpha = g0.to(self.device), g1.to(self.device), ga.to(self.dtype).to(self.device)
+            o0, o1, oa = resample_times(t_obs, t_grid)
+            o0, o1, oa = o0.to(self.device), o1.to(self.device), oa.to(self.dtype).to(self.device)
+            pose_grid = slerp_axis_angle(pose_aa[o0], pose_aa[o1], oa[:, None].expand(-1, 15))
+        else:
+            pose_grid = pose_aa
+        self.layout: WindowLayout = make_layout(n_grid, int(self.prior.clip_length), self.config.overlap).to(self.device)
+        with torch.no_grad():
+            latent = self.prior.initial_latent(split_windows(pose_grid, self.layout).to(self.dtype))
+        self.vars["latent"] = latent.detach().clone().to(self.dtype).requires_grad_(True)
+
+    def decoded_pose(self) -> torch.Tensor:
+        """(T, 15, 3, 3) local pose at the frame times, from the latent."""
+        windows = self.prior.decode(self.vars["latent"])  # (B, W, 15, 3, 3)
+        grid = stitch_rotmats(windows, self.layout)
+        if self.same_grid:
+            return grid
+        a = self.g_alpha[:, None, None]
+        six = (1 - a) * rotmat_to_rot6d(grid[self.g0]) + a * rotmat_to_rot6d(grid[self.g1])
+        return rot6d_to_rotmat(six)
+
+    # --- objective ---------------------------------------------------------------------------
+    def pose(self, stage: StageConfig) -> torch.Tensor:
+        if self.uses_prior and "latent" in stage.variables:
+            return self.decoded_pose()
+        return self.pose_init
+
+    def current(self, stage: StageConfig) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor]:
+        orient = rot6d_to_rotmat(self.vars["global_orient"])
+        return orient, self.pose(stage), self.vars["transl"], self.vars["betas"]
+
+    def joints_cam(self, orient: torch.Tensor, pose: torch.Tensor, transl: torch.Tensor, betas: torch.Tensor) -> torch.Tensor:
+        """(T, 21, 3) camera-frame joints through the layer's joints-only path."""
+        rotmats = torch.cat([orient[:, None], pose], dim=1)
+        return self.model.joints_from_rotmats(rotmats, betas, transl)
+
+    def terms(self, stage: StageConfig) -> dict[str, torch.Tensor]:
+        w = stage.weights
+        orient, pose, transl, betas = self.current(stage)
+        out: dict[str, torch.Tensor] = {}
+        if w.kp2d:
+            joints = self.joints_cam(orient, pose, transl, betas)
+            out["kp2d"] = losses.keypoint_reprojection_loss(joints, self.keypoints, self.confidence, self.K, self.config.gm_sigma_px)
+        if w.orient:
+            out["orient"] = losses.orientation_data_loss(orient, self.orient_init, self.init_present)
+        if w.transl:
+            out["transl"] = losses.translation_data_loss(transl, self.transl_init, self.init_present)
+        if w.shape:
+            out["shape"] = losses.shape_prior_loss(betas)
+        if w.orient_smooth:
+            out["orient_smooth"] = losses.rotation_smoothness_loss(orient, self.fps)
+        if w.transl_smooth:
+            out["transl_smooth"] = losses.translation_smoothness_loss(transl, self.fps)
+        if w.prior and "latent" in stage.variables and self.uses_prior:
+            out["prior"] = self.prior.latent_nll(self.vars["latent"]).mean()
+        if w.pose_smooth and "latent" in stage.variables and self.config.method == "no-prior":
+            out["pose_smooth"] = losses.rotation_smoothness_loss(pose, self.fps)
+        return out
+
+    def snapshot(self) -> dict[str, torch.Tensor]:
+        return {k: v.detach().clone() for k, v in self.vars.items()}
+
+    def restore(self, state: dict[str, torch.Tensor]) -> None:
+        with torch.no_grad():
+            for k, v in state.items():
+                self.vars[k].copy_(v)
+
+
+def _weighted_total(terms: dict[str, torch.Tensor], stage: StageConfig) -> torch.Tensor:
+    return sum(getattr(stage.weights, name) * value for name, value in terms.items())
+
+
+def _run_stage(problem: _Problem, stage: StageConfig, progress: bool) -> StageReport:
+    report = StageReport(stage.name)
+    params = [problem.vars[v] for v in stage.variables if v in problem.vars]
+    start_state = problem.snapshot()
+    lr = stage.lr
+    t0 = time.perf_counter()
+    for attempt in range(stage.max_restarts + 1):
+        opt = torch.optim.Adam(params, lr=lr)
+        sched = torch.optim.lr_scheduler.StepLR(opt, step_size=stage.lr_step, gamma=stage.lr_gamma)
+        report.history.clear()
+        first = None
+        failed = False
+        bar = tqdm(range(stage.iterations), desc=f"fit {stage.name}", disable=not progress, leave=False)
+        for _ in bar:
+            opt.zero_grad(set_to_none=True)
+            terms = problem.terms(stage)
+            total = _weighted_total(terms, stage)
+            value = float(total.detach())
+            first = value if first is None else first
+            if not math.isfinite(value) or value > DIVERGENCE_FACTOR * max(first, 1e-8):
+                failed = True
+                break
+            total.backward()
+            torch.nn.utils.clip_grad_norm_(params, stage.grad_clip)
+            opt.step()
+            sched.step()
+            report.history.append({"total": value, **{k: float(v) for k, v in terms.items()}})
+            if progress:
+                bar.set_postfix(loss=f"{value:.4g}")
+        if not failed:
+            break
+        report.restarts += 1
+        log.warning("stage %s diverged (loss %s); restarting at half the learning rate (%g)", stage.name, value, lr / 2)
+        problem.restore(start_state)
+        lr /= 2
+    else:
+        problem.restore(start_state)
+        raise RuntimeError(f"stage {stage.name} diverged {stage.max_restarts + 1} times; check the inputs (keypoints, K)")
+    with torch.no_grad():
+        final_terms = problem.terms(stage)
+        report.history.append({"total": float(_weighted_total(final_terms, stage)), **{k: float(v) for k, v in final_terms.items()}})
+    report.seconds = time.perf_counter() - t0
+    report.final_lr = lr
+    return report
+
+
+def run_stages(
+    obs: Observations, init: Initialization, model, prior, config: FitConfig, progress: bool = True,
+    dtype: torch.dtype = torch.float32,
+) -> tuple[dict[str, torch.Tensor], list[StageReport]]:
+    """Run the stages of ``config`` for ``config.method`` on a right-hand track.
+
+    Returns the final parameters (global_orient (T,3), hand_pose (T,15,3), transl (T,3),
+    betas (10,), axis-angle) and one report per stage that ran.
+    """
+    stages = _stages_for_method(config)
+    problem = _Problem(obs, init, model, prior, config, dtype)
+    reports = [_run_stage(problem, stage, progress) for stage in stages]
+    last = stages[-1] if stages else None
+    with torch.no_grad():
+        if last is None:
+            orient, pose = problem.orient_init, problem.pose_init
+            transl, betas = problem.transl_init, problem.vars["betas"]
+        else:
+            orient, pose, transl, betas = problem.current(last)
+        params = {
+            "global_orient": rotmat_to_axis_angle(orient).detach(),
+            "hand_pose": rotmat_to_axis_angle(pose).detach(),
+            "transl": transl.detach().clone(),
+            "betas": betas.detach().clone(),
+        }
+    return params, reports
+
+
+def _stages_for_method(config: FitConfig) -> list[StageConfig]:
+    """The stages each method runs: none for the initialisation baselines, stage 1
+    alone for ``stage1``, all for the prior methods."""
+    if config.method in ("per-frame", "slerp"):
+        return []
+    if config.method == "stage1":
+        return [s for s in config.stages if "latent" not in s.variables]
+    return list(config.stages)

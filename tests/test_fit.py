@@ -1,0 +1,137 @@
+"""The fitter end to end on simulated evidence: initialisation, masking, symmetry, guards."""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+import pytest
+import torch
+
+from handmotion.evaluate.metrics import evaluate_motion
+from handmotion.evaluate.simulate import SimConfig, simulate
+from handmotion.fit import fit, mirror_observations, preset
+from handmotion.fit.config import FitConfig, paper_stages
+from handmotion.fit.init import initialize
+from handmotion.hand import load_hand_model, mirror_points
+from handmotion.motion.synth import generate_motion
+
+EVAL_SEED = 1_000_000_123  # evaluation seeds are >= 1e9, never used for training
+
+
+@pytest.fixture(scope="module")
+def model():
+    return load_hand_model("openhand")
+
+
+@pytest.fixture(scope="module")
+def sim(model):
+    truth = generate_motion(60, EVAL_SEED)
+    return simulate(truth, model, seed=3, config=SimConfig(missing_fraction=0.3))
+
+
+def quick(method: str, iterations=(30, 30)) -> FitConfig:
+    return FitConfig(stages=paper_stages(iterations), method=method, seed=0)
+
+
+def test_initialisation_fills_gaps_with_slerp(sim, model):
+    obs = sim.observations
+    filled = initialize(obs, model, fill_gaps=True)
+    raw = initialize(obs, model, fill_gaps=False)
+    gap = np.flatnonzero(~obs.present)
+    assert len(gap) > 0 and filled.source == "external"
+    assert not raw.motion.valid[gap].any()
+    # a frame inside a gap lies between its valid neighbours (translation is linear)
+    t = int(gap[len(gap) // 2])
+    prev = int(np.flatnonzero(obs.present[:t])[-1])
+    nxt = t + int(np.flatnonzero(obs.present[t:])[0])
+    a = (t - prev) / (nxt - prev)
+    expected = (1 - a) * obs.init_transl[prev] + a * obs.init_transl[nxt]
+    np.testing.assert_allclose(filled.motion.transl[t].numpy(), expected, atol=1e-12)
+
+
+def test_initialisation_from_keypoints_alone(sim, model):
+    obs = sim.observations
+    bare = dataclasses.replace(obs, init_global_orient=None, init_hand_pose=None, init_transl=None, init_betas=None,
+                               init_present=None)
+    init = initialize(bare, model)
+    assert init.source == "keypoints2d"
+    z_true = sim.motion_cam.transl[obs.present, 2].numpy()
+    rel_err = np.abs(init.motion.transl[obs.present, 2].numpy() - z_true) / z_true
+    # A coarse fallback (a flat palm is a weak PnP target under 2 px noise): depth
+    # within about a third; stage 1 then fits the 2D evidence from there.
+    assert np.median(rel_err) < 0.35
+    res = fit(bare, config=quick("stage1", (40, 0)), model=model)
+    assert res.stages[0].history[-1]["kp2d"] < 0.8 * res.stages[0].history[0]["kp2d"]
+
+
+def test_stage1_improves_smoothness_and_keeps_pose(sim, model):
+    slerp = fit(sim.observations, config=quick("slerp"), model=model)
+    stage1 = fit(sim.observations, config=quick("stage1", (60, 0)), model=model)
+    torch.testing.assert_close(stage1.motion.hand_pose, slerp.motion.hand_pose, atol=1e-5, rtol=0)
+    m_slerp = evaluate_motion(slerp.motion.joints(model).double(), sim.joints_cam)
+    m_stage1 = evaluate_motion(stage1.motion.joints(model).double(), sim.joints_cam)
+    assert m_stage1["RA-ACC"] < m_slerp["RA-ACC"]
+    hist = stage1.stages[0].history
+    assert hist[-1]["kp2d"] < hist[0]["kp2d"]
+
+
+def test_left_hand_is_mirrored_in_and_out(sim, model):
+    right = fit(sim.observations, config=quick("stage1", (20, 0)), model=model)
+    left_obs = mirror_observations(sim.observations)
+    assert left_obs.side == "left"
+    left = fit(left_obs, config=quick("stage1", (20, 0)), model=model)
+    assert left.motion.side == "left"
+    torch.testing.assert_close(left.motion.mirrored().global_orient, right.motion.global_orient, atol=1e-4, rtol=0)
+    torch.testing.assert_close(mirror_points(left.motion.transl), right.motion.transl, atol=1e-5, rtol=0)
+
+
+def test_mirrored_observations_project_consistently(sim, model):
+    obs = sim.observations
+    back = mirror_observations(mirror_observations(obs))
+    np.testing.assert_allclose(back.keypoints2d_px, obs.keypoints2d_px, atol=1e-9)
+
+
+def test_per_frame_method_marks_missing_frames_invalid(sim, model):
+    res = fit(sim.observations, config=quick("per-frame"), model=model)
+    assert torch.equal(res.motion.valid, torch.from_numpy(sim.observations.present))
+    assert res.stages == []
+
+
+def test_divergence_guard_restarts_at_half_lr(sim, model, monkeypatch):
+    from handmotion.fit import optimize
+
+    calls = {"n": 0}
+    original = optimize._Problem.terms
+
+    def flaky(self, stage):
+        out = original(self, stage)
+        calls["n"] += 1
+        if calls["n"] == 3:  # the first attempt blows up on its third iteration
+            out["kp2d"] = out["kp2d"] * float("nan")
+        return out
+
+    monkeypatch.setattr(optimize._Problem, "terms", flaky)
+    res = fit(sim.observations, config=quick("stage1", (10, 0)), model=model)
+    report = res.stages[0]
+    assert report.restarts == 1 and report.final_lr == pytest.approx(0.025)
+    assert len(report.history) == 11  # a full restarted run plus the final evaluation
+    assert all(np.isfinite(h["total"]) for h in report.history)
+
+
+def test_fit_is_deterministic(sim, model):
+    a = fit(sim.observations, config=quick("stage1", (15, 0)), model=model)
+    b = fit(sim.observations, config=quick("stage1", (15, 0)), model=model)
+    assert torch.equal(a.motion.transl, b.motion.transl)
+
+
+def test_presets_carry_the_paper_coefficients():
+    cfg = preset("paper")
+    s1, s2 = cfg.stages
+    assert (s1.weights.orient, s1.weights.transl, s1.weights.orient_smooth, s1.weights.transl_smooth,
+            s1.weights.shape, s1.weights.kp2d) == (3.0, 1.0, 1.0, 5.0, 3.0, 0.05)
+    assert (s2.weights.orient, s2.weights.transl, s2.weights.orient_smooth, s2.weights.shape, s2.weights.kp2d,
+            s2.weights.prior) == (2.0, 1.0, 1.0, 10.0, 0.05, 300.0)
+    assert s1.lr == 0.05 and "latent" in s2.variables and "latent" not in s1.variables
+    with pytest.raises(ValueError, match="method"):
+        preset("default", method="magic")

@@ -1,0 +1,71 @@
+"""Loss terms of the fitting objective on small analytic cases."""
+
+from __future__ import annotations
+
+import math
+
+import torch
+
+from handmotion.fit import losses
+from handmotion.geometry.rotations import axis_angle_to_rotmat
+
+K = torch.tensor([[500.0, 0.0, 320.0], [0.0, 500.0, 240.0], [0.0, 0.0, 1.0]], dtype=torch.float64)
+
+
+def test_geman_mcclure_limits():
+    r2 = torch.tensor([0.0, 1e-6, 1e8], dtype=torch.float64)
+    gm = losses.geman_mcclure(r2, sigma=40.0)
+    assert gm[0] == 0
+    torch.testing.assert_close(gm[1], r2[1], rtol=1e-6, atol=0)  # quadratic near 0
+    assert 1599.9 < float(gm[2]) < 1600.0  # saturates at sigma^2
+
+
+def test_reprojection_loss_value_and_masking():
+    joints = torch.zeros(2, 21, 3, dtype=torch.float64)
+    joints[..., 2] = 1.0  # every joint on the optical axis at 1 m -> projects to (320, 240)
+    kp = torch.full((2, 21, 2), 0.0, dtype=torch.float64)
+    kp[..., 0], kp[..., 1] = 323.0, 244.0  # 5 px off
+    conf = torch.ones(2, 21, dtype=torch.float64)
+    conf[1] = 0.0  # frame 1 has no evidence
+    loss = losses.keypoint_reprojection_loss(joints, kp, conf, K, sigma_px=40.0)
+    expected = 21 * 1600.0 * 25.0 / (1600.0 + 25.0)  # mean over the one frame with evidence
+    assert math.isclose(float(loss), expected, rel_tol=1e-12)
+
+
+def test_zero_confidence_frame_gets_no_gradient():
+    joints = (torch.rand(3, 21, 3, dtype=torch.float64) * 0.1 + torch.tensor([0.0, 0.0, 0.5], dtype=torch.float64)).requires_grad_(True)
+    kp = torch.rand(3, 21, 2, dtype=torch.float64) * 100 + 200
+    conf = torch.ones(3, 21, dtype=torch.float64)
+    conf[1] = 0.0
+    conf[2, :5] = 0.0
+    losses.keypoint_reprojection_loss(joints, kp, conf, K, 40.0).backward()
+    assert torch.count_nonzero(joints.grad[1]) == 0
+    assert torch.count_nonzero(joints.grad[2, :5]) == 0
+    assert torch.count_nonzero(joints.grad[0]) > 0
+
+
+def test_orientation_and_translation_data_terms():
+    aa = torch.zeros(4, 3, dtype=torch.float64)
+    aa[:, 2] = torch.tensor([0.1, 0.2, 0.3, 0.4], dtype=torch.float64)
+    R = axis_angle_to_rotmat(aa)
+    R0 = axis_angle_to_rotmat(torch.zeros(4, 3, dtype=torch.float64))
+    mask = torch.tensor([True, True, False, False])
+    loss = losses.orientation_data_loss(R, R0, mask)
+    assert math.isclose(float(loss), (0.1**2 + 0.2**2) / 2, rel_tol=1e-9)
+    t = torch.tensor([[0.0, 0.0, 0.0], [0.0, 0.0, 0.02]], dtype=torch.float64)
+    assert math.isclose(float(losses.translation_data_loss(t, torch.zeros(2, 3, dtype=torch.float64), None)), 0.0002, rel_tol=1e-12)
+
+
+def test_smoothness_terms_scale_with_fps():
+    aa = torch.zeros(5, 3, dtype=torch.float64)
+    aa[:, 0] = 0.01 * torch.arange(5, dtype=torch.float64)  # 0.01 rad per frame
+    R = axis_angle_to_rotmat(aa)
+    assert math.isclose(float(losses.rotation_smoothness_loss(R, fps=30.0)), 0.5 * (0.3**2), rel_tol=1e-9)
+    t = torch.zeros(3, 3, dtype=torch.float64)
+    t[:, 1] = torch.tensor([0.0, 0.01, 0.02], dtype=torch.float64)  # 0.3 m/s at 30 fps
+    assert math.isclose(float(losses.translation_smoothness_loss(t, fps=30.0)), 0.5 * 0.09, rel_tol=1e-9)
+    assert float(losses.translation_smoothness_loss(t[:1], fps=30.0)) == 0.0
+
+
+def test_shape_prior():
+    assert float(losses.shape_prior_loss(torch.tensor([3.0, 4.0] + [0.0] * 8))) == 25.0
