@@ -16,6 +16,22 @@ _EXPORTS: dict[str, str] = {
     "load_hand_model": "handmotion.hand",
     "mirror_axis_angle": "handmotion.hand",
     "mirror_points": "handmotion.hand",
+    "HandMotion": "handmotion.motion",
+    "generate_motion": "handmotion.motion.synth",
+    "generate_clips": "handmotion.motion.synth",
+    "SynthConfig": "handmotion.motion.synth",
+    "evaluate_motion": "handmotion.evaluate",
+    "load_prior": "handmotion.prior",
+    "MotionPrior": "handmotion.prior",
+    "train_prior": "handmotion.prior",
+    "Observations": "handmotion.observe.observations",
+    "detect": "handmotion.observe.detect",
+    "fit": "handmotion.fit",
+    "FitConfig": "handmotion.fit",
+    "preset": "handmotion.fit",
+    "run": "handmotion.pipeline",
+    "ClipSet": "handmotion.motion.clipset",
+    "fit_ik": "handmotion.motion.ik",
 }
 
 

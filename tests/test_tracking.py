@@ -1,0 +1,154 @@
+"""Tracking, handedness and duplicate suppression on synthetic detection lists (no MediaPipe)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from scipy.spatial.transform import Rotation
+
+from handmotion.hand.joints import FINGERS, OPENPOSE_JOINT_NAMES
+from handmotion.observe.detection import HandDetection
+from handmotion.observe.tracking import (
+    Track,
+    chirality_score,
+    decide_side,
+    keypoint_distance,
+    link_tracks,
+    suppress_duplicates,
+)
+
+J = {name: i for i, name in enumerate(OPENPOSE_JOINT_NAMES)}
+FPS = 30.0
+
+
+def right_hand_points(flexion_rad: float = 0.5) -> np.ndarray:
+    """(21, 3) metres: a right hand in the built-in model's frame (fingers along -x, palm
+    facing -y, thumb on +z), fingers flexed by ``flexion_rad`` per joint (a positive
+    rotation about +z moves a finger towards the palm)."""
+    p = np.zeros((21, 3))
+    mcp_z = {"index": 0.025, "middle": 0.005, "ring": -0.014, "pinky": -0.032}
+    mcp_x = {"index": -0.090, "middle": -0.092, "ring": -0.086, "pinky": -0.078}
+    lengths = {"index": (0.040, 0.022, 0.020), "middle": (0.045, 0.026, 0.021),
+               "ring": (0.041, 0.026, 0.021), "pinky": (0.033, 0.018, 0.020)}
+    for finger in FINGERS[1:]:
+        point = np.array([mcp_x[finger], 0.0, mcp_z[finger]])
+        p[J[f"{finger}1"]] = point
+        for k, (name, length) in enumerate(zip(("2", "3", "_tip"), lengths[finger]), start=1):
+            angle = k * flexion_rad
+            point = point + length * np.array([-np.cos(angle), -np.sin(angle), 0.0])
+            p[J[f"{finger}{name}"]] = point
+    thumb = np.array([[-0.020, -0.010, 0.020], [-0.045, -0.020, 0.040], [-0.065, -0.025, 0.050],
+                      [-0.085, -0.030, 0.055]])
+    p[[J["thumb1"], J["thumb2"], J["thumb3"], J["thumb_tip"]]] = thumb
+    return p
+
+
+def mirror_x(points: np.ndarray) -> np.ndarray:
+    return points * np.array([-1.0, 1.0, 1.0])
+
+
+def detection_at(center_px, side: str = "right", score: float = 0.9, scale_px: float = 100.0,
+                 world: np.ndarray | None = None, seed: int = 0) -> HandDetection:
+    """A detection whose 21 keypoints form a fixed random shape of size ~``scale_px`` around ``center_px``."""
+    shape = np.random.default_rng(seed).uniform(-0.35, 0.35, (21, 2)) * scale_px
+    return HandDetection(np.asarray(center_px, dtype=np.float64) + shape, side, score, world)
+
+
+def test_chirality_right_positive_mirror_negative() -> None:
+    rotations = Rotation.random(20, random_state=0).as_matrix()
+    right = right_hand_points() @ rotations.transpose(0, 2, 1) + np.array([0.1, -0.2, 0.5])  # (20, 21, 3)
+    left = mirror_x(right)
+    assert (chirality_score(right) > 0.1).all()
+    assert (chirality_score(left) < -0.1).all()
+    np.testing.assert_allclose(chirality_score(left), -chirality_score(right), atol=1e-12)
+    np.testing.assert_allclose(chirality_score(right * 100.0), chirality_score(right), atol=1e-12)  # unit-free
+    flat = right_hand_points(flexion_rad=0.0)
+    flat[[J["thumb2"], J["thumb3"], J["thumb_tip"]], 1] = 0.0  # thumb in the palm plane too
+    assert abs(float(chirality_score(flat))) < 1e-9  # a flat hand carries no evidence
+    with pytest.raises(ValueError, match=r"\(\.\.\., 21, 3\)"):
+        chirality_score(np.zeros((21, 2)))
+
+
+def test_duplicates_suppressed_keeping_higher_score() -> None:
+    a = detection_at((100, 100), score=0.8, seed=1)
+    dup = HandDetection(a.keypoints2d_px + 3.0, "left", 0.95)  # same hand, mislabelled, higher score
+    other = detection_at((400, 100), seed=2)
+    kept, dropped = suppress_duplicates([a, other, dup])
+    assert dropped == 1 and kept == [other, dup]
+    # overlapping hands (same box) whose keypoints differ are both kept
+    clasped = detection_at((110, 100), seed=7)
+    assert keypoint_distance(a, clasped) > 0.25
+    assert suppress_duplicates([a, clasped]) == ([a, clasped], 0)
+    assert suppress_duplicates([]) == ([], 0)
+
+
+def two_hand_sequence(n: int = 60, swap_every: int = 4, gap: range = range(20, 26)) -> list[list[HandDetection]]:
+    """Right hand moving right along y=200, left hand moving left along y=300; the right
+    hand is missing in ``gap``; every ``swap_every``-th frame the labels are swapped and
+    the detection order is reversed."""
+    rng = np.random.default_rng(0)
+    frames = []
+    for f in range(n):
+        swapped = f % swap_every == 0
+        right = detection_at((100 + 4 * f + rng.normal(0, 1), 200), "left" if swapped else "right", 0.7, seed=1)
+        left = detection_at((500 - 4 * f + rng.normal(0, 1), 320), "right" if swapped else "left", 0.9, seed=2)
+        dets = [left] if f in gap else [right, left]
+        frames.append(dets[::-1] if swapped else dets)
+    return frames
+
+
+def test_two_hands_stable_ids_through_gaps_and_label_swaps() -> None:
+    frames = two_hand_sequence()
+    tracks = link_tracks(frames, np.arange(len(frames)) / FPS)
+    assert len(tracks) == 2
+    by_side = {decide_side(t).side: t for t in tracks}
+    assert set(by_side) == {"right", "left"}
+    right, left = by_side["right"], by_side["left"]
+    assert right.frame_indices == tuple(f for f in range(60) if f not in range(20, 26))  # one track across the gap
+    assert left.frame_indices == tuple(range(60))
+    assert all(abs(d.centroid_px[1] - 200) < 40 for d in right.detections)  # never picked up the other hand
+    assert all(abs(d.centroid_px[1] - 320) < 40 for d in left.detections)
+    assert decide_side(right).n_label_flips == 13 and decide_side(left).n_label_flips == 15  # swaps at f % 4 == 0
+    assert [t.track_id for t in tracks] == [0, 1]
+
+
+def test_long_gap_starts_a_new_track_and_spurious_dropped() -> None:
+    frames = [[detection_at((100 + f, 100))] if f < 10 or f >= 30 else [] for f in range(40)]
+    frames[5].append(detection_at((600, 400), seed=3))  # a one-frame false positive
+    tracks = link_tracks(frames, np.arange(40) / FPS, max_gap_s=0.5)
+    assert [t.frame_indices for t in tracks] == [tuple(range(10)), tuple(range(30, 40))]  # 20 frames > 0.5 s
+    assert [t.track_id for t in tracks] == [0, 1]
+    merged = link_tracks(frames, np.arange(40) / FPS, max_gap_s=1.0)
+    assert [len(t.frame_indices) for t in merged] == [20]
+
+
+def test_jump_gate_and_max_hands() -> None:
+    frames = [[detection_at((100, 100))] for _ in range(5)] + [[detection_at((900, 100))] for _ in range(5)]
+    tracks = link_tracks(frames, np.arange(10) / FPS)
+    assert [t.frame_indices for t in tracks] == [tuple(range(5)), tuple(range(5, 10))]  # a teleport is a new hand
+    crowded = [[detection_at((100 + 200 * k, 100), score=0.5 + 0.1 * k, seed=k) for k in range(4)] for _ in range(6)]
+    tracks = link_tracks(crowded, np.arange(6) / FPS, max_hands=2)
+    assert len(tracks) == 2 and {round(t.detections[0].side_score, 1) for t in tracks} == {0.8, 0.7}
+    with pytest.raises(ValueError, match="timestamps"):
+        link_tracks(crowded, np.arange(5) / FPS)
+
+
+def make_track(sides_scores, worlds=None) -> Track:
+    worlds = worlds if worlds is not None else [None] * len(sides_scores)
+    dets = tuple(detection_at((100, 100), s, p, world=w) for (s, p), w in zip(sides_scores, worlds))
+    return Track(0, tuple(range(len(dets))), dets)
+
+
+def test_decide_side_votes() -> None:
+    # labels only: a score-weighted vote
+    decision = decide_side(make_track([("left", 0.9)] * 6 + [("right", 0.6)] * 4))
+    assert decision.side == "left" and decision.geometry_vote is None and decision.n_label_flips == 4
+    assert decision.label_vote == pytest.approx((6 * -0.8 + 4 * 0.2) / 10)
+    # weak wrong labels are overruled by clear right-hand geometry, and the reverse for left
+    right = right_hand_points() @ Rotation.random(random_state=1).as_matrix().T
+    weak_left = [("left", 0.6)] * 8
+    decision = decide_side(make_track(weak_left, [right] * 8))
+    assert decision.side == "right" and decision.geometry_vote > 0.9 and decision.label_vote == pytest.approx(-0.2)
+    assert decide_side(make_track([("right", 0.6)] * 8, [mirror_x(right)] * 8)).side == "left"
+    # with the geometry weight off, the labels decide
+    assert decide_side(make_track(weak_left, [right] * 8), geometry_weight=0.0).side == "left"
