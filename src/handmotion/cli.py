@@ -1,0 +1,207 @@
+"""The ``handmotion`` command line: parse -> config -> library call.
+
+Every command is thin: it validates paths, builds the library's config and calls one
+function. Errors the user can fix (missing files, bad input) exit with code 2 and
+one clear line; ``--verbose`` shows the log and full tracebacks.
+"""
+
+from __future__ import annotations
+
+import functools
+import logging
+import sys
+from pathlib import Path
+from typing import Callable, Optional
+
+import typer
+
+app = typer.Typer(add_completion=False, no_args_is_help=True, pretty_exceptions_enable=False,
+                  help="Temporally coherent 3D hand motion from video.")
+data_app = typer.Typer(no_args_is_help=True, help="Build and inspect motion training sets.")
+prior_app = typer.Typer(no_args_is_help=True, help="Train motion priors.")
+app.add_typer(data_app, name="data")
+app.add_typer(prior_app, name="prior")
+
+#: Exceptions that mean "bad input" (clear message, exit 2) rather than a bug.
+USER_ERRORS = (FileNotFoundError, FileExistsError, PermissionError, ValueError)
+
+
+def _setup_logging(verbose: bool) -> None:
+    logging.basicConfig(level=logging.INFO if verbose else logging.WARNING, format="%(levelname)s %(name)s: %(message)s")
+
+
+def _command(fn: Callable) -> Callable:
+    """Wrap a command: logging set-up and user errors -> one line on stderr, exit 2."""
+
+    @functools.wraps(fn)
+    def wrapper(*args, **kwargs):
+        verbose = kwargs.get("verbose", False)
+        _setup_logging(verbose)
+        try:
+            return fn(*args, **kwargs)
+        except USER_ERRORS as exc:
+            if verbose:
+                raise
+            typer.echo(f"error: {exc}", err=True)
+            raise typer.Exit(code=2)
+
+    return wrapper
+
+
+VERBOSE = typer.Option(False, "--verbose/--quiet", help="Show the log (and tracebacks on error).")
+
+
+@app.command()
+@_command
+def demo(
+    out: Path = typer.Option(Path("out/demo"), "-o", "--out", help="Results folder."),
+    seed: int = typer.Option(1_000_000_007, help="Seed of the held-out generated motion (evaluation seeds are >= 1e9)."),
+    seconds: float = typer.Option(8.0, help="Length of the demo clip in seconds."),
+    overwrite: bool = typer.Option(False, "--overwrite/--no-overwrite", help="Replace an existing results folder."),
+    verbose: bool = VERBOSE,
+) -> None:
+    """Run the whole method on a built-in example with known ground truth."""
+    from handmotion.demo import run_demo
+
+    summary = run_demo(out, seed=seed, seconds=seconds, overwrite=overwrite, progress=True)
+    typer.echo(summary)
+
+
+def parse_intrinsics(text: Optional[str]):
+    """``--intrinsics``: "fx,fy,cx,cy" in pixels, or the path of a JSON file; None: the
+    documented default from the image size (observe/detect.py resolve_intrinsics)."""
+    if text is None:
+        return None
+    if "," in text:
+        try:
+            fx, fy, cx, cy = (float(v) for v in text.split(","))
+        except ValueError as exc:
+            raise ValueError(f"--intrinsics expects fx,fy,cx,cy (4 numbers) or a JSON file, got {text!r}") from exc
+        return {"fx": fx, "fy": fy, "cx": cx, "cy": cy}
+    return Path(text)
+
+
+INTRINSICS = typer.Option(None, help="Camera intrinsics: fx,fy,cx,cy in pixels, or a JSON file (fx, fy, cx, cy or K). "
+                                      "Default: principal point at the centre, 60 deg horizontal field of view.")
+
+
+@app.command()
+@_command
+def detect(
+    video: Path = typer.Argument(..., help="Video file or folder of images."),
+    out: Path = typer.Option(..., "-o", "--out", help="Output folder (one Observations file per track, keypoints.mp4)."),
+    max_hands: int = typer.Option(2, help="Hands per frame."),
+    tta: bool = typer.Option(True, "--tta/--no-tta", help="Keypoint confidence from test-time augmentation."),
+    tta_views: int = typer.Option(11, help="Augmented views per frame."),
+    model_complexity: int = typer.Option(1, help="MediaPipe model: 0 (lite, faster) or 1 (full)."),
+    intrinsics: Optional[str] = INTRINSICS,
+    mirrored: bool = typer.Option(False, "--mirrored/--not-mirrored", help="The video is mirrored (selfie camera)."),
+    fps: Optional[float] = typer.Option(None, help="Frame rate of a folder of images."),
+    seed: int = typer.Option(0, help="Seed of the augmentation."),
+    overwrite: bool = typer.Option(False, "--overwrite/--no-overwrite", help="Replace an existing output folder."),
+    verbose: bool = VERBOSE,
+) -> None:
+    """Detect and track hands: 2D keypoints, confidence, handedness, metric landmarks."""
+    from handmotion.observe.detect import detect as run_detect
+
+    tracks = run_detect(video, out_dir=out, max_hands=max_hands, tta=tta, tta_views=tta_views,
+                        model_complexity=model_complexity, intrinsics=parse_intrinsics(intrinsics),
+                        mirrored_input=mirrored, fps=fps, seed=seed, overwrite=overwrite, progress=True)
+    for obs in tracks:
+        typer.echo(f"track {obs.track_id}: {obs.side} hand, {obs.num_frames} frames, {100 * obs.detected_fraction:.0f}% detected")
+    typer.echo(f"written: {out}")
+
+
+@app.command("fit")
+@_command
+def fit_command(
+    video: Path = typer.Argument(..., help="Video file, folder of images, or an Observations .npz."),
+    out: Path = typer.Option(..., "-o", "--out", help="Results folder."),
+    hand_model: str = typer.Option("openhand", help="openhand (built in) or a MANO_RIGHT.pkl / .npz path."),
+    prior: Optional[Path] = typer.Option(None, help="Motion prior checkpoint (default: the shipped prior)."),
+    intrinsics: Optional[str] = INTRINSICS,
+    max_hands: int = typer.Option(2, help="Hands per frame."),
+    tta: bool = typer.Option(True, "--tta/--no-tta", help="Keypoint confidence from test-time augmentation (slower)."),
+    fast: bool = typer.Option(False, "--fast/--full", help="Fewer fitting iterations and the lite detector."),
+    device: str = typer.Option("cpu", help="cpu or cuda."),
+    save_vertices: bool = typer.Option(False, "--save-vertices/--no-save-vertices", help="Store mesh vertices per frame."),
+    side_by_side: bool = typer.Option(False, "--side-by-side/--overlay-only", help="Add the raw keypoints next to the overlay."),
+    mirrored: bool = typer.Option(False, "--mirrored/--not-mirrored", help="The video is mirrored (selfie camera)."),
+    fps: Optional[float] = typer.Option(None, help="Frame rate of a folder of images."),
+    seed: int = typer.Option(0, help="Seed (augmentation and fitting)."),
+    overwrite: bool = typer.Option(False, "--overwrite/--no-overwrite", help="Replace an existing results folder."),
+    verbose: bool = VERBOSE,
+) -> None:
+    """Recover 3D hand motion from a video: detect, fit with the motion prior, write results."""
+    from handmotion.pipeline import format_summary, run
+
+    result = run(video, out, progress=True, hand_model=hand_model, prior=str(prior) if prior else None,
+                  intrinsics=parse_intrinsics(intrinsics), max_hands=max_hands, tta=tta, fast=fast,
+                  model_complexity=0 if fast else 1, device=device, save_vertices=save_vertices,
+                  side_by_side=side_by_side, mirrored_input=mirrored, fps=fps, seed=seed, overwrite=overwrite)
+    typer.echo(format_summary(result.summary, out))
+
+
+@data_app.command("prepare")
+@_command
+def data_prepare(
+    out: Path = typer.Option(..., "-o", "--out", help="Clip-set file to write (.npz)."),
+    amass: Optional[Path] = typer.Option(None, help="AMASS root folder (SMPL-H or SMPL-X npz files)."),
+    amass_subsets: str = typer.Option("GRAB,TCDHands,SAMP", help="Comma-separated AMASS sub-datasets (top-level folders)."),
+    grab: Optional[Path] = typer.Option(None, help="GRAB folder of its own npz files."),
+    trajectories: Optional[Path] = typer.Option(None, help="Folder of 21-joint trajectory npz files."),
+    synth: int = typer.Option(0, help="Number of generated 128-frame clips to add."),
+    synth_seed: int = typer.Option(0, help="First seed of the generated clips (training seeds are < 1e9)."),
+    val_fraction: float = typer.Option(0.1, help="Fraction of source sequences held out for validation."),
+    seed: int = typer.Option(0, help="Seed of the train/validation split."),
+    verbose: bool = VERBOSE,
+) -> None:
+    """Build a training set of 128-frame, 30-fps clips from any mix of sources."""
+    from handmotion.motion.prepare import clipset_stats, format_stats, prepare_clipset
+
+    prepare_clipset(
+        out, amass_dir=amass, amass_subsets=tuple(s for s in amass_subsets.split(",") if s), grab_dir=grab,
+        trajectories_dir=trajectories, n_synth=synth, synth_seed=synth_seed, val_fraction=val_fraction, seed=seed,
+        progress=True,
+    )
+    typer.echo(format_stats(clipset_stats(out)))
+
+
+@data_app.command("stats")
+@_command
+def data_stats(path: Path = typer.Argument(..., help="Clip-set file."), verbose: bool = VERBOSE) -> None:
+    """Print a summary of a clip set."""
+    from handmotion.motion.prepare import clipset_stats, format_stats
+
+    typer.echo(format_stats(clipset_stats(path)))
+
+
+@prior_app.command("train")
+@_command
+def prior_train(
+    data: Path = typer.Option(..., help="Clip-set file from `handmotion data prepare`."),
+    out: Path = typer.Option(..., "-o", "--out", help="Training folder (checkpoints, log, loss curve)."),
+    epochs: int = typer.Option(100, help="Training epochs."),
+    batch_size: int = typer.Option(64, help="Clips per batch."),
+    latent_dim: int = typer.Option(256, help="Latent dimension (the paper uses 1024)."),
+    device: str = typer.Option("cpu", help="cpu or cuda."),
+    seed: int = typer.Option(0, help="Seed (training is deterministic for a seed on CPU)."),
+    resume: bool = typer.Option(False, "--resume/--no-resume", help="Continue from OUT/last.pt."),
+    verbose: bool = VERBOSE,
+) -> None:
+    """Train the VAE motion prior (and fit the PCA and GMM baselines on the same clips)."""
+    from handmotion.prior.train import train_prior
+
+    if device not in ("cpu", "cuda"):
+        raise ValueError(f"--device must be cpu or cuda, got {device!r}")
+    train_prior(data, out, epochs=epochs, batch_size=batch_size, latent_dim=latent_dim, device=device, seed=seed,
+                resume=resume, progress=True)
+
+
+def main() -> None:
+    """Console-script entry point."""
+    app()
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit(main())

@@ -1,0 +1,246 @@
+"""The whole product in one call: video (or Observations) -> results folder.
+
+``run(video, out_dir, **options)`` detects and tracks every hand, initialises and
+fits each track with the motion prior, and writes (atomically: a failure leaves no
+half-written folder)::
+
+    OUT/summary.json               what was run, on what, with which settings; key numbers
+    OUT/tracks/<id>/motion.npz     the HandMotion (hm.HandMotion.load) + joints_cam (T,21,3)
+                                   [+ vertices_cam (T,V,3) with save_vertices]
+    OUT/tracks/<id>/observations.npz  the evidence it was fitted to
+    OUT/overlay.mp4                the input with each fitted mesh drawn over it
+    OUT/plots/*.png                confidence / detections, jitter, loss curves
+    OUT/hand.glb                   animated skinned glTF of every track
+
+Each step stays callable on its own: ``hm.detect``, ``hm.fit``, ``handmotion.render``.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import logging
+import platform
+import time
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, Callable
+
+import numpy as np
+import torch
+
+from handmotion import __version__
+from handmotion.fit import FitResult, fit, preset
+from handmotion.fit.config import config_to_dict
+from handmotion.geometry.camera import project_points
+from handmotion.hand import load_hand_model, mirror_hand_model
+from handmotion.io import atomic_dir, write_json
+from handmotion.observe.observations import Observations
+
+log = logging.getLogger(__name__)
+
+#: Tracks shorter than this many frames are reported and skipped, not fitted.
+MIN_TRACK_FRAMES = 8
+
+
+@dataclass(frozen=True)
+class RunOptions:
+    """Every setting of ``run`` (written into summary.json)."""
+
+    hand_model: str = "openhand"  # "openhand" or a MANO_RIGHT.pkl / .npz path
+    prior: str | None = None  # checkpoint path; None: the shipped default
+    intrinsics: Any = None  # None, {"fx","fy","cx","cy"}, K, or a JSON path
+    max_hands: int = 2
+    tta: bool = True
+    tta_views: int = 11
+    max_gap_s: float = 2.0  # a track survives detection gaps this long; the prior fills them
+    model_complexity: int = 1
+    mirrored_input: bool = False
+    fps: float | None = None  # frame rate of an image folder
+    fast: bool = False  # the "fast" fitting preset
+    device: str = "cpu"
+    save_vertices: bool = False
+    side_by_side: bool = False
+    overwrite: bool = False
+    seed: int = 0
+
+    def __post_init__(self) -> None:
+        if isinstance(self.intrinsics, (np.ndarray, torch.Tensor)):  # keep the settings JSON-ready
+            object.__setattr__(self, "intrinsics", np.asarray(self.intrinsics, dtype=np.float64).tolist())
+        if self.device not in ("cpu", "cuda"):
+            raise ValueError(f"device must be cpu or cuda, got {self.device!r}")
+        if self.device == "cuda" and not torch.cuda.is_available():
+            raise ValueError("device cuda requested but no CUDA device is available; use --device cpu")
+
+
+def _load_models(options: RunOptions) -> dict[str, Any]:
+    right = load_hand_model(options.hand_model, side="right").to(options.device)
+    return {"right": right, "left": mirror_hand_model(right).to(options.device)}
+
+
+def _observations(video: Path, options: RunOptions, progress: bool) -> tuple[list[Observations], dict[str, Any], float]:
+    """Tracks from a video / image folder (detection) or from a saved Observations file."""
+    t0 = time.perf_counter()
+    if video.suffix == ".npz":
+        tracks = [Observations.load(video)]
+        info = {"kind": "observations", "path": str(video)}
+    else:
+        from handmotion.observe.detect import detect
+        from handmotion.observe.video import probe_video
+
+        probe = probe_video(video, fps=options.fps)
+        tracks = detect(video, max_hands=options.max_hands, tta=options.tta, tta_views=options.tta_views,
+                        model_complexity=options.model_complexity,
+                        intrinsics=options.intrinsics, mirrored_input=options.mirrored_input, fps=options.fps,
+                        seed=options.seed, max_gap_s=options.max_gap_s, progress=progress)
+        info = {"kind": "video", "path": str(video), "width": probe.width, "height": probe.height,
+                "fps": probe.fps, "frames": probe.n_frames}
+    return tracks, info, time.perf_counter() - t0
+
+
+def _fit_tracks(tracks: list[Observations], models, prior, options: RunOptions, progress: bool):
+    config = preset("fast" if options.fast else "default", seed=options.seed)
+    fitted: list[tuple[Observations, FitResult]] = []
+    skipped: list[dict[str, Any]] = []
+    for obs in tracks:
+        if obs.num_frames < MIN_TRACK_FRAMES:
+            skipped.append({"track": obs.track_id, "frames": obs.num_frames,
+                            "reason": f"shorter than {MIN_TRACK_FRAMES} frames"})
+            log.warning("track %d: %d frames, too short to fit; skipped", obs.track_id, obs.num_frames)
+            continue
+        try:
+            fitted.append((obs, fit(obs, prior=prior, config=config, model=models["right"], progress=progress)))
+        except ValueError as exc:  # e.g. no frame with an initial estimate
+            skipped.append({"track": obs.track_id, "frames": obs.num_frames, "reason": str(exc)})
+            log.warning("track %d skipped: %s", obs.track_id, exc)
+    return fitted, skipped, config
+
+
+def _track_summary(obs: Observations, res: FitResult) -> dict[str, Any]:
+    return {
+        "track": obs.track_id, "side": obs.side, "frames": obs.num_frames,
+        "first_frame": int(obs.meta.get("first_frame", 0)),
+        "detected_fraction": obs.detected_fraction, "init_source": res.init.source,
+        "stages": {s.name: {"seconds": round(s.seconds, 3), "iterations": len(s.history) - 1,
+                            "restarts": s.restarts, "final_loss_terms": s.final} for s in res.stages},
+    }
+
+
+def _write_results(tmp: Path, video: Path, fitted, models, options: RunOptions, progress: bool) -> dict[str, float]:
+    from handmotion import render
+
+    timings: dict[str, float] = {}
+    t0 = time.perf_counter()
+    plot_tracks, overlay_tracks, glb_tracks = [], [], []
+    (tmp / "plots").mkdir()
+    for obs, res in fitted:
+        folder = tmp / "tracks" / str(obs.track_id)
+        folder.mkdir(parents=True)
+        model = models[res.motion.side]
+        with torch.no_grad():
+            joints = res.motion.to(torch.float32, options.device).joints(model).cpu()
+            extra = {"joints_cam": joints.numpy()}
+            if options.save_vertices:
+                extra["vertices_cam"] = res.motion.to(torch.float32, options.device).vertices(model).cpu().numpy()
+        res.motion.save(folder / "motion.npz", extra=extra)
+        obs.save(folder / "observations.npz")
+        fitted_kp = project_points(joints.double(), torch.from_numpy(obs.K)).numpy()
+        label = f"track {obs.track_id} ({obs.side})"
+        plot_tracks.append(render.TrackKeypoints(label, obs.confidence, obs.present, int(obs.meta.get("first_frame", 0)),
+                                                 obs.keypoints2d_px, fitted_kp))
+        cpu_motion = res.motion.to(torch.float32)
+        overlay_tracks.append(render.OverlayTrack(cpu_motion, models[res.motion.side].to("cpu")))
+        glb_tracks.append((cpu_motion, models[res.motion.side].to("cpu"), f"track_{obs.track_id}_{obs.side}"))
+        if res.stages:
+            render.plot_loss_curves(tmp / "plots" / f"loss_track{obs.track_id}.png", res.history)
+    render.plot_confidence(tmp / "plots" / "confidence.png", plot_tracks)
+    render.plot_jitter(tmp / "plots" / "jitter.png", plot_tracks)
+    render.export_glb(tmp / "hand.glb", glb_tracks)
+    timings["write_files"] = time.perf_counter() - t0
+    if video.suffix != ".npz":
+        t0 = time.perf_counter()
+        render.write_overlay_video(video, overlay_tracks, fitted[0][0].K, tmp / "overlay.mp4",
+                                   side_by_side=options.side_by_side, observations=[o for o, _ in fitted],
+                                   fps=options.fps, progress=progress)
+        timings["overlay"] = time.perf_counter() - t0
+    return timings
+
+
+@dataclass
+class RunResult:
+    """What ``run`` produced: the summary (as written to summary.json) and, per fitted
+    track, its observations and FitResult."""
+
+    summary: dict[str, Any]
+    fits: list[tuple[Observations, FitResult]]
+
+
+def run(
+    video: str | Path,
+    out_dir: str | Path,
+    progress: bool = True,
+    finalize: Callable[[Path, "RunResult"], None] | None = None,
+    **options: Any,
+) -> RunResult:
+    """Detect, fit and write every hand track of ``video`` into ``out_dir``.
+
+    Args:
+        video: a video file, a folder of images (give ``fps``), or an Observations .npz.
+        out_dir: results folder; an existing non-empty one is refused unless
+            ``overwrite=True``.
+        progress: progress bars.
+        finalize: called with the (temporary) results folder and the result before the
+            folder is put in place, to add files to it (the demo adds its evaluation).
+        **options: fields of ``RunOptions``.
+    """
+    opts = RunOptions(**options)
+    video = Path(video)
+    if not video.exists():
+        raise FileNotFoundError(f"input not found: {video}")
+    torch.manual_seed(opts.seed)
+    models = _load_models(opts)  # fails early on a bad --hand-model
+    from handmotion.prior import load_prior
+
+    prior = load_prior(opts.prior or "default").to(opts.device)  # fails early on a bad checkpoint
+    with atomic_dir(out_dir, overwrite=opts.overwrite) as tmp:
+        tracks, input_info, t_detect = _observations(video, opts, progress)
+        t0 = time.perf_counter()
+        fitted, skipped, config = _fit_tracks(tracks, models, prior, opts, progress)
+        t_fit = time.perf_counter() - t0
+        if not fitted:
+            raise ValueError(f"no hand track of {video} could be fitted: {skipped}")
+        timings = {"detect": t_detect, "fit": t_fit, **_write_results(tmp, video, fitted, models, opts, progress)}
+        summary = {
+            "what": "handmotion fit: hand motion recovered with the HMP method (motion prior + multi-stage fitting)",
+            "input": input_info,
+            "settings": dataclasses.asdict(opts),
+            "fit_config": config_to_dict(config),
+            "seed": opts.seed,
+            "versions": {"handmotion": __version__, "torch": torch.__version__, "python": platform.python_version(),
+                         "hand_model": models["right"].name, "prior": getattr(prior, "source", opts.prior or "default")},
+            "intrinsics": {"K": np.asarray(fitted[0][0].K).tolist(),
+                           "source": fitted[0][0].meta.get("intrinsics_source", "observations file")},
+            "tracks": [_track_summary(o, r) for o, r in fitted],
+            "skipped_tracks": skipped,
+            "timings_s": {k: round(v, 3) for k, v in timings.items()},
+        }
+        result = RunResult(summary=summary, fits=fitted)
+        if finalize is not None:
+            finalize(tmp, result)
+        write_json(tmp / "summary.json", result.summary)
+    return result
+
+
+def format_summary(summary: dict[str, Any], out_dir: str | Path) -> str:
+    """A one-screen text summary of a ``run``."""
+    inp = summary["input"]
+    lines = [f"input: {inp['path']}" + (f" ({inp['width']}x{inp['height']}, {inp['fps']:.3g} fps, {inp['frames']} frames)"
+                                        if inp["kind"] == "video" else "")]
+    for t in summary["tracks"]:
+        stages = ", ".join(f"{k} {v['seconds']:.1f} s" for k, v in t["stages"].items())
+        lines.append(f"track {t['track']}: {t['side']} hand, {t['frames']} frames, "
+                     f"{100 * t['detected_fraction']:.0f}% detected, init from {t['init_source']}; {stages}")
+    for s in summary["skipped_tracks"]:
+        lines.append(f"track {s['track']} skipped: {s['reason']}")
+    lines.append("time: " + ", ".join(f"{k} {v:.1f} s" for k, v in summary["timings_s"].items()))
+    lines.append(f"results: {Path(out_dir).resolve()}")
+    return "\n".join(lines)
