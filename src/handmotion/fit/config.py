@@ -13,9 +13,17 @@ lambda_tr=1, lambda_os=1, lambda_beta=10, lambda_2D=0.05, lambda_MP=300 (no
 translation smoothness listed for stage 2, so 0). Iterations, lr 0.05, the
 StepLR(200, 0.7) schedule and gradient clipping at 5 are the authors' code's.
 
-``default``: the paper's weights, with the iteration budget of ``fast_iterations``
-chosen by measurement (docs/fitting.md) so that 300 frames fit in under 10 s on
-2 CPU cores.
+``default``: the paper's terms with four changes measured on held-out generated
+sequences with 30% of frames missing (docs/fitting.md): the orientation data
+weight is 10 in both stages (paper: 3 and 2), stage 2 keeps the translation
+smoothness of stage 1 (lambda_ts=5; without it the per-frame translation jitters
+in 2D), the prior weight is 3 (paper: 300, which for the shipped prior's latent
+scale pins the latent to the prior mean and loses the 2D evidence), and the shape
+prior is centred on the initial estimate's betas instead of zero (the per-frame
+estimate carries the hand's size; pulling it to the mean hand trades size for
+depth). Iterations 150 + 250.
+
+``fast``: ``default`` with 100 + 150 iterations.
 
 Normalisation (the authors' code, whose weights these are): data and smoothness
 terms are means over frames, the 2D term sums over the 21 joints and averages over
@@ -81,8 +89,11 @@ class FitConfig:
     overlap: int = 16  # frames shared by neighbouring windows (authors' code: 16)
     seed: int = 0
     preset: str = "custom"
+    shape_prior_centre: str = "zero"  # "zero" (the paper: |betas|^2) or "init" (|betas - initial betas|^2)
 
     def __post_init__(self) -> None:
+        if self.shape_prior_centre not in ("zero", "init"):
+            raise ValueError(f"shape_prior_centre must be 'zero' or 'init', got {self.shape_prior_centre!r}")
         if self.method not in METHODS:
             raise ValueError(f"method must be one of {METHODS}, got {self.method!r}")
         if not 0 <= self.overlap < self.window:
@@ -114,16 +125,29 @@ def paper_stages(iterations: tuple[int, int] = (400, 400), lr: float = 0.05) -> 
 
 #: Iterations per stage of the ``default`` and ``fast`` presets (measured in docs/fitting.md).
 DEFAULT_ITERATIONS = (150, 250)
-FAST_ITERATIONS = (60, 120)
+FAST_ITERATIONS = (100, 150)
+PRESETS = ("paper", "default", "fast")
+
+
+def default_stages(iterations: tuple[int, int] = DEFAULT_ITERATIONS) -> tuple[StageConfig, StageConfig]:
+    """The ``default`` preset's stages: the paper's, with the measured changes of the
+    module docstring."""
+    s1, s2 = paper_stages(iterations)
+    s1 = dataclasses.replace(s1, weights=dataclasses.replace(s1.weights, orient=10.0))
+    s2 = dataclasses.replace(s2, weights=dataclasses.replace(s2.weights, orient=10.0, transl_smooth=5.0, prior=3.0))
+    return s1, s2
 
 
 def preset(name: str = "default", method: str = "hmp", seed: int = 0) -> FitConfig:
-    """A named configuration: ``paper`` (the paper's weights and the authors' 400+400
-    iterations), ``default`` (paper weights, measured iteration budget) or ``fast``."""
-    iters = {"paper": (400, 400), "default": DEFAULT_ITERATIONS, "fast": FAST_ITERATIONS}
-    if name not in iters:
-        raise ValueError(f"unknown preset {name!r}; choose from {sorted(iters)}")
-    return FitConfig(stages=paper_stages(iters[name]), method=method, seed=seed, preset=name)
+    """A named configuration: ``paper`` (the paper's Tab. 2 weights, zero-centred shape
+    prior and the authors' 400 + 400 iterations), ``default`` or ``fast`` (see the
+    module docstring)."""
+    if name == "paper":
+        return FitConfig(stages=paper_stages((400, 400)), method=method, seed=seed, preset=name)
+    if name in ("default", "fast"):
+        iters = DEFAULT_ITERATIONS if name == "default" else FAST_ITERATIONS
+        return FitConfig(stages=default_stages(iters), method=method, seed=seed, preset=name, shape_prior_centre="init")
+    raise ValueError(f"unknown preset {name!r}; choose from {PRESETS}")
 
 
 def config_to_dict(config: FitConfig) -> dict:
@@ -133,5 +157,5 @@ def config_to_dict(config: FitConfig) -> dict:
 
 __all__ = [
     "VARIABLES", "METHODS", "LossWeights", "StageConfig", "FitConfig", "paper_stages", "preset",
-    "config_to_dict", "DEFAULT_ITERATIONS", "FAST_ITERATIONS",
+    "config_to_dict", "DEFAULT_ITERATIONS", "FAST_ITERATIONS", "PRESETS", "default_stages",
 ]

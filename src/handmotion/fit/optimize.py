@@ -76,6 +76,8 @@ class _Problem:
         self.transl_init = m.transl.clone()
         self.pose_init_aa = m.hand_pose.clone()
         self.pose_init = axis_angle_to_rotmat(m.hand_pose)
+        # centre of the shape prior: zero (the paper) or the initial estimate's shape
+        self.betas_centre = m.betas.clone() if config.shape_prior_centre == "init" else torch.zeros_like(m.betas)
         self.vars: dict[str, torch.Tensor] = {
             "global_orient": rotmat_to_rot6d(self.orient_init).clone().requires_grad_(True),
             "transl": m.transl.clone().requires_grad_(True),
@@ -144,7 +146,7 @@ class _Problem:
         if w.transl:
             out["transl"] = losses.translation_data_loss(transl, self.transl_init, self.init_present)
         if w.shape:
-            out["shape"] = losses.shape_prior_loss(betas)
+            out["shape"] = losses.shape_prior_loss(betas - self.betas_centre)
         if w.orient_smooth:
             out["orient_smooth"] = losses.rotation_smoothness_loss(orient, self.fps)
         if w.transl_smooth:

@@ -39,6 +39,7 @@ import torch
 from handmotion.geometry.checks import check_shape
 from handmotion.geometry.interpolate import resample_times
 from handmotion.hand.mirror import mirror_points
+from handmotion.io import load_npz
 from handmotion.motion.ik import IKConfig, fit_ik
 from handmotion.motion.motion import SIDES, HandMotion
 
@@ -109,13 +110,7 @@ def _scalar_str(value: np.ndarray, key: str, path: Path) -> str:
 def load_joint_trajectory(path: str | os.PathLike) -> JointTrajectory:
     """Read a 21-joint trajectory .npz (format in the module docstring)."""
     path = Path(path)
-    if not path.is_file():
-        raise FileNotFoundError(f"joint trajectory not found: {path}")
-    try:
-        with np.load(path, allow_pickle=False) as data:
-            arrays = {k: data[k] for k in data.files}
-    except Exception as exc:  # zipfile/pickle errors differ by failure mode
-        raise ValueError(f"{path} is not a readable .npz joint trajectory: {exc}") from exc
+    arrays, _ = load_npz(path, what="joint trajectory")
     missing = [k for k in ("joints", "side") if k not in arrays]
     if "timestamps" not in arrays and "fps" not in arrays:
         missing.append("timestamps (or fps)")

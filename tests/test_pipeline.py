@@ -1,0 +1,136 @@
+"""End to end: `handmotion fit` on a short generated video (and the shared real video)."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pygltflib
+import pytest
+import torch
+
+from handmotion.demo import render_demo_video
+from handmotion.evaluate.simulate import SimConfig, place_in_camera
+from handmotion.hand import load_hand_model
+from handmotion.motion import HandMotion
+from handmotion.motion.synth import generate_motion
+from handmotion.observe.observations import Observations
+from handmotion.observe.video import probe_video
+from handmotion.pipeline import run
+
+FRAMES = 36
+
+
+@pytest.fixture(scope="module")
+def video(tmp_path_factory) -> tuple[Path, np.ndarray]:
+    model = load_hand_model("openhand")
+    rng = np.random.default_rng(5)
+    truth = place_in_camera(generate_motion(FRAMES, 1_000_000_321), model, rng, SimConfig(distance_m=(0.35, 0.4)))
+    path = tmp_path_factory.mktemp("video") / "hand.mp4"
+    with torch.no_grad():
+        verts = truth.vertices(model).numpy()
+    render_demo_video(verts, model.faces.numpy(), np.asarray(truth.meta["K"]), path, seed=5)
+    return path, np.asarray(truth.meta["K"])
+
+
+@pytest.fixture(scope="module")
+def results(video, tmp_path_factory) -> tuple[Path, object]:
+    path, K = video
+    out = tmp_path_factory.mktemp("run") / "out"
+    result = run(path, out, progress=False, intrinsics=K, tta=False, fast=True, model_complexity=0, save_vertices=True,
+                 side_by_side=True)
+    return out, result
+
+
+def test_results_folder_has_every_output(results, video):
+    out, result = results
+    names = {p.relative_to(out).as_posix() for p in out.rglob("*") if p.is_file()}
+    assert {"summary.json", "overlay.mp4", "hand.glb", "plots/confidence.png", "plots/jitter.png"} <= names
+    track = result.summary["tracks"][0]
+    tid = track["track"]
+    assert {f"tracks/{tid}/motion.npz", f"tracks/{tid}/observations.npz", f"plots/loss_track{tid}.png"} <= names
+    assert not [p for p in out.parent.iterdir() if p.name.startswith(".")]  # no temporary left behind
+
+
+def test_summary_records_input_settings_and_tracks(results):
+    out, _ = results
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["input"]["frames"] == FRAMES and summary["input"]["width"] == 640
+    assert summary["settings"]["fast"] is True and summary["seed"] == 0
+    assert summary["intrinsics"]["K"][0][0] > 0 and "source" in summary["intrinsics"]
+    t = summary["tracks"][0]
+    assert t["side"] == "right" and 0 < t["detected_fraction"] <= 1
+    assert set(t["stages"]) == {"stage1", "stage2"}
+    assert all(np.isfinite(v) for v in t["stages"]["stage2"]["final_loss_terms"].values())
+
+
+def test_motion_file_loads_and_matches_its_joints(results):
+    out, result = results
+    tid = result.summary["tracks"][0]["track"]
+    motion = HandMotion.load(out / "tracks" / str(tid) / "motion.npz")
+    with np.load(out / "tracks" / str(tid) / "motion.npz") as data:
+        joints = data["joints_cam"]
+        vertices = data["vertices_cam"]
+    model = load_hand_model("openhand")
+    np.testing.assert_allclose(motion.to(torch.float32).joints(model).numpy(), joints, atol=1e-5)
+    assert vertices.shape == (len(motion), model.num_vertices, 3)
+    assert joints[:, :, 2].min() > 0.1  # in front of the camera
+    Observations.load(out / "tracks" / str(tid) / "observations.npz")
+
+
+def test_overlay_has_input_frame_count_and_rate(results, video):
+    out, _ = results
+    info = probe_video(out / "overlay.mp4")
+    src = probe_video(video[0])
+    assert info.n_frames == src.n_frames and abs(info.fps - src.fps) < 1e-6
+    assert info.width == 2 * src.width  # side by side
+
+
+def test_glb_parses_with_one_animation_per_track(results):
+    out, result = results
+    gltf = pygltflib.GLTF2().load(str(out / "hand.glb"))
+    assert len(gltf.skins) == len(result.summary["tracks"]) and len(gltf.animations) >= 1
+
+
+def test_existing_output_is_refused_without_overwrite(results, video):
+    out, _ = results
+    with pytest.raises(FileExistsError, match="overwrite"):
+        run(video[0], out, progress=False, tta=False, fast=True)
+
+
+def test_cli_reports_bad_input_with_exit_code_2(tmp_path):
+    cli = [sys.executable, "-m", "handmotion.cli"]
+    missing = subprocess.run(cli + ["fit", str(tmp_path / "nope.mp4"), "-o", str(tmp_path / "o")], capture_output=True, text=True)
+    assert missing.returncode == 2 and "not found" in missing.stderr
+    junk = tmp_path / "junk.mp4"
+    junk.write_text("this is not a video")
+    bad = subprocess.run(cli + ["fit", str(junk), "-o", str(tmp_path / "o2")], capture_output=True, text=True)
+    assert bad.returncode == 2 and "readable video" in bad.stderr
+    assert not (tmp_path / "o2").exists()
+    mano = subprocess.run(cli + ["fit", str(junk), "-o", str(tmp_path / "o3"), "--hand-model", str(tmp_path / "MANO_RIGHT.pkl")],
+                          capture_output=True, text=True)
+    assert mano.returncode == 2 and "mano.is.tue.mpg.de" in mano.stderr
+
+
+def test_shared_real_video(shared_data, tmp_path):
+    video = shared_data / "videos" / "human_hand_video.mp4"
+    if not video.exists():
+        pytest.skip(f"{video} not found")
+    # the first 2 s keep the test short; the full video is measured in docs/pipeline.md
+    frames = tmp_path / "frames"
+    frames.mkdir()
+    import cv2
+
+    from handmotion.observe.video import iter_frames
+
+    for frame in iter_frames(video):
+        if frame.index >= 60:
+            break
+        cv2.imwrite(str(frames / f"{frame.index:04d}.png"), frame.image_rgb[..., ::-1])
+    result = run(frames, tmp_path / "out", progress=False, fps=30.0, tta=False, fast=True, model_complexity=0)
+    tracks = result.summary["tracks"]
+    assert len(tracks) == 1 and tracks[0]["side"] == "right" and tracks[0]["detected_fraction"] > 0.9
+    assert (tmp_path / "out" / "overlay.mp4").exists()
