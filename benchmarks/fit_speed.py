@@ -1,6 +1,6 @@
 """Fitting speed, memory, accuracy against a long-budget fit, and window seams.
 
-Run: ``python benchmarks/fit_speed.py [--threads 2] [--quick]``; the latest output
+Run: ``python benchmarks/fit_speed.py [--threads 1] [--quick]``; the latest output
 is recorded in docs/fitting.md. Each case runs in a fresh subprocess so that its
 peak resident memory (ru_maxrss) is its own.
 
@@ -22,7 +22,7 @@ import time
 CASE = r"""
 import json, resource, sys, time, dataclasses
 import numpy as np, torch
-torch.set_num_threads({threads})
+torch.set_num_threads(2)  # the machine: 2 cores; the fit sets its own below
 from handmotion.evaluate.metrics import evaluate_motion
 from handmotion.evaluate.simulate import SimConfig, simulate
 from handmotion.fit import fit, preset
@@ -37,6 +37,7 @@ model = load_hand_model("openhand")
 prior = load_prior("default")
 sim = simulate(generate_motion(frames, 1_000_000_900), model, seed=9, config=SimConfig(missing_fraction=0.3))
 config = preset(name) if iters is None else dataclasses.replace(preset("default"), stages=default_stages(tuple(iters)))
+config = dataclasses.replace(config, num_threads={threads})
 t0 = time.perf_counter()
 res = fit(sim.observations, prior=prior, config=config, model=model)
 seconds = time.perf_counter() - t0
@@ -68,7 +69,7 @@ def run_case(frames: int, preset: str, iters, threads: int) -> dict:
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--threads", type=int, default=2)
+    parser.add_argument("--threads", type=int, default=1, help="intra-op threads of the fit (FitConfig.num_threads)")
     parser.add_argument("--quick", action="store_true", help="skip the 10-minute memory case")
     args = parser.parse_args()
     cases = [(300, "default", None), (300, "fast", None), (300, "paper", None), (1800, "default", None),
@@ -81,7 +82,7 @@ def main() -> None:
         r = run_case(frames, preset, iters, args.threads)
         rows.append(r)
         print(json.dumps(r), file=sys.stderr, flush=True)
-    print(f"threads: {args.threads}; total benchmark time {time.time() - t0:.0f} s\n")
+    print(f"fit threads: {args.threads}; total benchmark time {time.time() - t0:.0f} s\n")
     print("| frames | preset / iterations | wall s | stage 1 s | stage 2 s | peak RSS MB | PA-MPJPE | RA-MPJPE | RA-ACC | seam acc / interior acc (mm/f^2) |")
     print("|---|---|---|---|---|---|---|---|---|---|")
     for r in rows:

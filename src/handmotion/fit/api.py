@@ -18,6 +18,7 @@ from handmotion.fit.optimize import StageReport, run_stages
 from handmotion.hand.mirror import mirror_axis_angle, mirror_points
 from handmotion.motion.motion import HandMotion
 from handmotion.observe.observations import Observations
+from handmotion.runtime import intra_op_threads
 
 log = logging.getLogger(__name__)
 
@@ -107,8 +108,9 @@ def fit(
         raise ValueError("fit works on right-hand models (left hands are mirrored in and out); pass the right model")
     obs = mirror_observations(observations) if observations.side == "left" else observations
     prior = _resolve_prior(prior, config.method)
-    init = initialize(obs, model, fill_gaps=config.method != "per-frame")
-    params, reports = run_stages(obs, init, model, prior, config, progress=progress, dtype=dtype)
+    with intra_op_threads(config.num_threads):
+        init = initialize(obs, model, fill_gaps=config.method != "per-frame")
+        params, reports = run_stages(obs, init, model, prior, config, progress=progress, dtype=dtype)
     motion = HandMotion(
         **{k: v.detach().cpu().to(torch.float64) for k, v in params.items()}, fps=obs.fps, side="right",
         valid=torch.from_numpy(np.asarray(obs.present)),

@@ -90,6 +90,7 @@ class FitConfig:
     seed: int = 0
     preset: str = "custom"
     shape_prior_centre: str = "zero"  # "zero" (the paper: |betas|^2) or "init" (|betas - initial betas|^2)
+    num_threads: int | None = 1  # intra-op threads while fitting (handmotion/runtime.py); None: torch's setting
 
     def __post_init__(self) -> None:
         if self.shape_prior_centre not in ("zero", "init"):
