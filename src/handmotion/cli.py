@@ -198,6 +198,48 @@ def prior_train(
                 resume=resume, progress=True)
 
 
+@app.command()
+@_command
+def benchmark(
+    protocol: str = typer.Option("all", help="synthetic, real or all."),
+    quick: bool = typer.Option(False, "--quick/--full", help="A small, fast run (what the tests run)."),
+    out: Path = typer.Option(Path("out/benchmark"), "-o", "--out", help="Folder for benchmark.md and benchmark.json."),
+    seed: int = typer.Option(0, help="Seed of the protocol."),
+    verbose: bool = VERBOSE,
+) -> None:
+    """The paper's ablation tables (per-frame, SLERP, no prior, PCA, GMM, stage 1, stage 2)."""
+    from handmotion.evaluate.benchmark import PROTOCOLS, run_benchmark
+
+    if protocol not in PROTOCOLS:
+        raise ValueError(f"--protocol must be one of {PROTOCOLS}, got {protocol!r}")
+    out.mkdir(parents=True, exist_ok=True)
+    run_benchmark(protocol, quick=quick, out_dir=out, seed=seed, progress=True)
+    typer.echo((out / "benchmark.md").read_text())
+
+
+@app.command()
+@_command
+def evaluate(
+    dataset: str = typer.Option(..., help="ho3d or dexycb."),
+    root: Path = typer.Option(..., help="Dataset root folder."),
+    mano: Path = typer.Option(..., help="MANO_RIGHT.pkl (or its folder, with MANO_LEFT.pkl)."),
+    out: Path = typer.Option(Path("out/evaluate"), "-o", "--out", help="Folder for the result tables."),
+    keypoints: str = typer.Option("simulated", help="detect (MediaPipe on the images) or simulated (projected ground truth + noise)."),
+    max_sequences: Optional[int] = typer.Option(None, help="Evaluate at most this many sequences."),
+    seed: int = typer.Option(0, help="Seed."),
+    verbose: bool = VERBOSE,
+) -> None:
+    """Run the method on HO3D v3 or DexYCB and report the paper's metrics."""
+    from handmotion.evaluate.evaluate_dataset import evaluate_dataset
+
+    if dataset not in ("ho3d", "dexycb"):
+        raise ValueError(f"--dataset must be ho3d or dexycb, got {dataset!r}")
+    out.mkdir(parents=True, exist_ok=True)
+    evaluate_dataset(dataset, root, mano, out_dir=out, keypoints=keypoints, max_sequences=max_sequences, seed=seed,
+                     progress=True)
+    typer.echo((out / f"{dataset}.md").read_text())
+
+
 def main() -> None:
     """Console-script entry point."""
     app()
