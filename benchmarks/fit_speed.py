@@ -6,7 +6,8 @@ peak resident memory (ru_maxrss) is its own.
 
 Cases (held-out generated motion, simulated evidence with 30% of frames missing):
 - 300 frames (10 s) and 1,800 frames (1 min) with the ``default`` preset;
-- the same 300 frames with the ``paper`` preset's 400 + 400 iterations (long budget);
+- the same 300 frames with the default weights and 400 + 400 iterations (long budget),
+  and with the ``paper`` preset (the paper's weights, 400 + 400);
 - memory only (2 + 2 iterations) for 1 min and 10 min of frames;
 - seams: acceleration of the fitted joints at window boundaries against the interior.
 """
@@ -61,10 +62,10 @@ print(json.dumps({{"frames": frames, "preset": name, "iterations": iters, "secon
 """
 
 
-def run_case(frames: int, preset: str, iters, threads: int) -> dict:
+def run_case(frames: int, preset: str, iters, threads: int, label: str) -> dict:
     code = CASE.format(frames=frames, preset=preset, iters=iters, threads=threads)
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
-    return json.loads(out.stdout.strip().splitlines()[-1])
+    return {**json.loads(out.stdout.strip().splitlines()[-1]), "label": label}
 
 
 def main() -> None:
@@ -72,21 +73,23 @@ def main() -> None:
     parser.add_argument("--threads", type=int, default=1, help="intra-op threads of the fit (FitConfig.num_threads)")
     parser.add_argument("--quick", action="store_true", help="skip the 10-minute memory case")
     args = parser.parse_args()
-    cases = [(300, "default", None), (300, "fast", None), (300, "paper", None), (1800, "default", None),
-             (1800, "default", [2, 2])]
+    cases = [(300, "default", None, "default"), (300, "fast", None, "fast"),
+             (300, "default", [400, 400], "long budget (default weights, 400+400 it.)"),
+             (300, "paper", None, "paper preset (400+400 it.)"), (1800, "default", None, "default"),
+             (1800, "default", [2, 2], "memory only (2+2 it.)")]
     if not args.quick:
-        cases.append((18000, "default", [2, 2]))
+        cases.append((18000, "default", [2, 2], "memory only (2+2 it.)"))
     rows = []
     t0 = time.time()
-    for frames, preset, iters in cases:
-        r = run_case(frames, preset, iters, args.threads)
+    for frames, preset, iters, label in cases:
+        r = run_case(frames, preset, iters, args.threads, label)
         rows.append(r)
         print(json.dumps(r), file=sys.stderr, flush=True)
     print(f"fit threads: {args.threads}; total benchmark time {time.time() - t0:.0f} s\n")
     print("| frames | preset / iterations | wall s | stage 1 s | stage 2 s | peak RSS MB | PA-MPJPE | RA-MPJPE | RA-ACC | seam acc / interior acc (mm/f^2) |")
     print("|---|---|---|---|---|---|---|---|---|---|")
     for r in rows:
-        label = r["preset"] if r["iterations"] is None else f"memory only ({r['iterations'][0]}+{r['iterations'][1]} it.)"
+        label = r["label"]
         m, s = r["metrics"], r["seam"]
         seam = "-" if s["boundary_acc"] is None else f"{s['boundary_acc']:.2f} / {s['interior_acc']:.2f}"
         print(f"| {r['frames']} | {label} | {r['seconds']:.1f} | {r['stages'].get('stage1', 0):.1f} | "

@@ -135,3 +135,29 @@ def test_presets_carry_the_paper_coefficients():
     assert s1.lr == 0.05 and "latent" in s2.variables and "latent" not in s1.variables
     with pytest.raises(ValueError, match="method"):
         preset("default", method="magic")
+
+
+def test_stage2_with_the_shipped_prior_beats_the_per_frame_initialisation(model):
+    """The issue's acceptance case: 30% of frames missing; stage 2 lowers PA-MPJPE
+    against the per-frame initialisation and divides its RA-ACC by at least 3."""
+    truth = generate_motion(128, EVAL_SEED + 1)
+    sim = simulate(truth, model, seed=4, config=SimConfig(missing_fraction=0.3))
+    per_frame = fit(sim.observations, config=preset("fast", method="per-frame"), model=model)
+    hmp = fit(sim.observations, config=preset("fast"), model=model)
+    present = torch.from_numpy(sim.present)
+    m_init = evaluate_motion(per_frame.motion.joints(model).double(), sim.joints_cam, mask=present)
+    m_fit = evaluate_motion(hmp.motion.joints(model).double(), sim.joints_cam)
+    assert m_fit["PA-MPJPE"] < m_init["PA-MPJPE"]
+    assert m_fit["RA-ACC"] * 3 <= m_init["RA-ACC"]
+    # frames without any evidence: the prior's infilling beats SLERP between the neighbours
+    slerp = fit(sim.observations, config=preset("fast", method="slerp"), model=model)
+    gap = ~present
+    gap_fit = evaluate_motion(hmp.motion.joints(model).double(), sim.joints_cam, mask=gap)["PA-MPJPE"]
+    gap_slerp = evaluate_motion(slerp.motion.joints(model).double(), sim.joints_cam, mask=gap)["PA-MPJPE"]
+    assert gap_fit < gap_slerp
+
+
+def test_default_preset_documents_its_departures_from_the_paper():
+    s1, s2 = preset("default").stages
+    assert (s1.weights.orient, s2.weights.orient, s2.weights.transl_smooth, s2.weights.prior) == (10.0, 10.0, 5.0, 3.0)
+    assert preset("default").shape_prior_centre == "init" and preset("paper").shape_prior_centre == "zero"

@@ -40,7 +40,7 @@ def video(tmp_path_factory) -> tuple[Path, np.ndarray]:
 def results(video, tmp_path_factory) -> tuple[Path, object]:
     path, K = video
     out = tmp_path_factory.mktemp("run") / "out"
-    result = run(path, out, progress=False, intrinsics=K, tta=False, fast=True, model_complexity=0, save_vertices=True,
+    result = run(path, out, progress=False, intrinsics=K, tta=False, fast=True, model_complexity=1, save_vertices=True,
                  side_by_side=True)
     return out, result
 

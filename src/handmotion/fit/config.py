@@ -21,9 +21,10 @@ in 2D), the prior weight is 3 (paper: 300, which for the shipped prior's latent
 scale pins the latent to the prior mean and loses the 2D evidence), and the shape
 prior is centred on the initial estimate's betas instead of zero (the per-frame
 estimate carries the hand's size; pulling it to the mean hand trades size for
-depth). Iterations 150 + 250.
+depth). Iterations 100 + 150: as accurate as 150 + 250 and 400 + 400 on the
+measured sequences, and inside the 10 s budget for 300 frames (docs/fitting.md).
 
-``fast``: ``default`` with 100 + 150 iterations.
+``fast``: ``default`` with 60 + 100 iterations.
 
 Normalisation (the authors' code, whose weights these are): data and smoothness
 terms are means over frames, the 2D term sums over the 21 joints and averages over
@@ -125,8 +126,8 @@ def paper_stages(iterations: tuple[int, int] = (400, 400), lr: float = 0.05) -> 
 
 
 #: Iterations per stage of the ``default`` and ``fast`` presets (measured in docs/fitting.md).
-DEFAULT_ITERATIONS = (150, 250)
-FAST_ITERATIONS = (100, 150)
+DEFAULT_ITERATIONS = (100, 150)
+FAST_ITERATIONS = (60, 100)
 PRESETS = ("paper", "default", "fast")
 
 

@@ -132,8 +132,8 @@ def _keypoint_panel(frame_rgb: np.ndarray, video_frame: int, observations: Seque
     return panel
 
 
-def _frames(video: str | os.PathLike | Iterable[np.ndarray | Frame]) -> Iterator[np.ndarray]:
-    source = iter_frames(video) if isinstance(video, (str, os.PathLike)) else video
+def _frames(video: str | os.PathLike | Iterable[np.ndarray | Frame], fps: float | None) -> Iterator[np.ndarray]:
+    source = iter_frames(video, fps=fps) if isinstance(video, (str, os.PathLike)) else video
     for frame in source:
         yield frame.image_rgb if isinstance(frame, Frame) else frame
 
@@ -162,7 +162,8 @@ def write_overlay_video(
         observations: per-track evidence for the keypoint panel; observation i is
             drawn in track i's colour (palette colour i beyond the tracks), on video
             frames ``meta["first_frame"]`` onwards.
-        fps: output rate; required for an iterable of frames, default the video's own.
+        fps: frame rate of an image folder or of an iterable of frames (required for those);
+            a video file is written at its own rate.
         alpha: mesh opacity.
         progress: show a progress bar.
 
@@ -175,14 +176,14 @@ def write_overlay_video(
     panel_colors = colors + [track_color(i) for i in range(len(colors), len(observations))]
     total = None
     if isinstance(video, (str, os.PathLike)):
-        info = probe_video(video)
-        fps = info.fps if fps is None else fps
+        info = probe_video(video, fps=fps)  # fps: needed for a folder of images
+        fps = info.fps
         total = info.n_frames
     elif fps is None:
         raise ValueError("fps is required when video is an iterable of frames; pass the source video's frame rate")
     meshes = [_TrackMeshes(t) for t in tracks]
     with Mp4Writer(out_path, fps) as writer:
-        for index, frame in enumerate(tqdm(_frames(video), total=total, desc="overlay", unit="frame",
+        for index, frame in enumerate(tqdm(_frames(video, fps), total=total, desc="overlay", unit="frame",
                                            disable=not progress, leave=False)):
             drawn = [(v, m.faces, c) for m, c in zip(meshes, colors) if (v := m.vertices(index)) is not None]
             image = render_overlay(frame, drawn, K, alpha)
