@@ -56,7 +56,7 @@ VERBOSE = typer.Option(False, "--verbose/--quiet", help="Show the log (and trace
 def demo(
     out: Path = typer.Option(Path("out/demo"), "-o", "--out", help="Results folder."),
     seed: int = typer.Option(1_000_000_007, help="Seed of the held-out generated motion (evaluation seeds are >= 1e9)."),
-    seconds: float = typer.Option(8.0, help="Length of the demo clip in seconds."),
+    seconds: float = typer.Option(5.0, help="Length of the demo clip in seconds."),
     overwrite: bool = typer.Option(False, "--overwrite/--no-overwrite", help="Replace an existing results folder."),
     verbose: bool = VERBOSE,
 ) -> None:

@@ -196,7 +196,7 @@ def _run_stage(problem: _Problem, stage: StageConfig, progress: bool) -> StageRe
             torch.nn.utils.clip_grad_norm_(params, stage.grad_clip)
             opt.step()
             sched.step()
-            report.history.append({"total": value, **{k: float(v) for k, v in terms.items()}})
+            report.history.append({"total": value, **{k: float(v.detach()) for k, v in terms.items()}})
             if progress:
                 bar.set_postfix(loss=f"{value:.4g}")
         if not failed:
