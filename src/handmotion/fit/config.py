@@ -39,6 +39,11 @@ from dataclasses import dataclass
 #: Variables a stage may free.
 VARIABLES = ("global_orient", "transl", "betas", "latent")
 
+#: Scale of the stages' prior weight for the baseline priors (measured on held-out
+#: generated sequences, docs/fitting.md): PCA and GMM return NLLs in nats, far larger
+#: than the VAE's mean(z^2).
+BASELINE_PRIOR_WEIGHT_SCALE = {"pca": 0.01, "gmm": 1e-4}
+
 #: What the pose comes from, i.e. the baseline switch (one per row of the paper's ablation).
 METHODS = ("per-frame", "slerp", "stage1", "no-prior", "pca", "gmm", "hmp")
 
@@ -92,6 +97,9 @@ class FitConfig:
     preset: str = "custom"
     shape_prior_centre: str = "zero"  # "zero" (the paper: |betas|^2) or "init" (|betas - initial betas|^2)
     num_threads: int | None = 1  # intra-op threads while fitting (handmotion/runtime.py); None: torch's setting
+    # The prior weight of the stages is for the VAE's mean(z^2); the baselines' NLLs are true
+    # log-likelihoods on other scales, so their weight is scaled (measured, docs/fitting.md).
+    prior_weight_scale: dict = dataclasses.field(default_factory=lambda: dict(BASELINE_PRIOR_WEIGHT_SCALE))
 
     def __post_init__(self) -> None:
         if self.shape_prior_centre not in ("zero", "init"):

@@ -17,6 +17,7 @@ an initial estimate. What fills the gaps is the prior (or smoothness).
 
 from __future__ import annotations
 
+import dataclasses
 import logging
 import math
 import time
@@ -39,6 +40,10 @@ from handmotion.geometry.rotations import (
 from handmotion.observe.observations import Observations
 
 log = logging.getLogger(__name__)
+
+#: Methods whose latent is the per-frame pose itself: they get the pose smoothness term
+#: (a per-frame likelihood says nothing about time).
+PER_FRAME_POSE_METHODS = ("no-prior", "gmm")
 
 #: A stage whose loss exceeds its starting loss by this factor is treated as diverged.
 DIVERGENCE_FACTOR = 1e3
@@ -153,7 +158,7 @@ class _Problem:
             out["transl_smooth"] = losses.translation_smoothness_loss(transl, self.fps)
         if w.prior and "latent" in stage.variables and self.uses_prior:
             out["prior"] = self.prior.latent_nll(self.vars["latent"]).mean()
-        if w.pose_smooth and "latent" in stage.variables and self.config.method == "no-prior":
+        if w.pose_smooth and "latent" in stage.variables and self.config.method in PER_FRAME_POSE_METHODS:
             out["pose_smooth"] = losses.rotation_smoothness_loss(pose, self.fps)
         return out
 
@@ -251,4 +256,7 @@ def _stages_for_method(config: FitConfig) -> list[StageConfig]:
         return []
     if config.method == "stage1":
         return [s for s in config.stages if "latent" not in s.variables]
-    return list(config.stages)
+    scale = config.prior_weight_scale.get(config.method, 1.0)
+    if scale == 1.0:
+        return list(config.stages)
+    return [dataclasses.replace(s, weights=dataclasses.replace(s.weights, prior=s.weights.prior * scale)) for s in config.stages]
