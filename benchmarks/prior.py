@@ -21,7 +21,7 @@ not ``synth``).
 ``--size-study CLIPSET`` additionally trains the default VAE and a ~3x larger one
 for the same epochs on the same clips and reports their validation reconstruction.
 
-Run: ``OMP_NUM_THREADS=1 python benchmarks/prior.py --vae best.pt --pca pca.pt --gmm gmm.pt``
+Run: ``OMP_NUM_THREADS=1 python benchmarks/prior.py --real-clips out/prior/clips.npz``
 (defaults: the shipped priors). Prints markdown tables; ``--json`` writes the numbers.
 """
 

@@ -59,7 +59,7 @@ def test_tiny_training_writes_outputs_and_reloads(tmp_path, clip_file, rest_join
     torch.testing.assert_close(prior.rest_joints, rest_joints)
     assert load_prior(f"pca:{out / 'pca.pt'}").latent_shape == (6,)
     assert load_prior(f"gmm:{out / 'gmm.pt'}").num_components == 2
-    # the training loss goes down from the first to the last step of a short run
+    # every logged loss is finite
     first, last = log["epochs"][0]["train"], log["epochs"][-1]["train"]
     assert np.isfinite(first["total"]) and np.isfinite(last["total"])
 

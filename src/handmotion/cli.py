@@ -181,8 +181,8 @@ def data_stats(path: Path = typer.Argument(..., help="Clip-set file."), verbose:
 def prior_train(
     data: Path = typer.Option(..., help="Clip-set file from `handmotion data prepare`."),
     out: Path = typer.Option(..., "-o", "--out", help="Training folder (checkpoints, log, loss curve)."),
-    epochs: int = typer.Option(100, help="Training epochs."),
-    batch_size: int = typer.Option(64, help="Clips per batch."),
+    epochs: int = typer.Option(50, help="Training epochs (the shipped prior: 50)."),
+    batch_size: int = typer.Option(16, help="Clips per batch (the shipped prior: 16)."),
     latent_dim: int = typer.Option(256, help="Latent dimension (the paper uses 1024)."),
     device: str = typer.Option("cpu", help="cpu or cuda."),
     seed: int = typer.Option(0, help="Seed (training is deterministic for a seed on CPU)."),
