@@ -1,13 +1,12 @@
 """The benchmark on tiny settings: every row present (or skipped with a reason), sane
-numbers, both files written; targets and tables. The real ``--quick`` run is slow
-(minutes) and runs with HANDMOTION_SLOW_TESTS=1."""
+numbers, both files written; targets and tables; and the real ``--quick`` protocol with
+the shipped priors (about 25 s on 2 cores)."""
 
 from __future__ import annotations
 
 import dataclasses
 import json
 import math
-import os
 
 import pytest
 import torch
@@ -145,12 +144,15 @@ def test_bad_arguments():
         run_benchmark("synthetic", progress=False, methods=("magic",))
 
 
-@pytest.mark.skipif(not os.environ.get("HANDMOTION_SLOW_TESTS"), reason="the --quick benchmark takes minutes; set HANDMOTION_SLOW_TESTS=1")
 def test_quick_benchmark(tmp_path):
     report = run_benchmark("all", quick=True, out_dir=tmp_path, progress=False)
     assert report["settings"]["fit_preset"] == QUICK.fit_preset
-    for rows in report["tables"].values():
+    for name, rows in report["tables"].items():
         assert list(rows) == list(METHODS)
         for row in rows.values():
-            assert "skipped" in row or all(v is None or math.isfinite(v) for v in row["metrics"].values())
+            # the shipped priors exist: only the real protocol may skip (without shared data)
+            if "skipped" in row:
+                assert name.startswith("real")
+                continue
+            assert all(v is None or math.isfinite(v) for v in row["metrics"].values())
     assert (tmp_path / "benchmark.md").is_file() and (tmp_path / "benchmark.json").is_file()

@@ -55,9 +55,12 @@ def _load_models(mano_path: str | os.PathLike) -> dict[str, Any]:
 
     path = Path(mano_path)
     folder = path if path.is_dir() else path.parent
-    right = path if path.is_file() else folder / "MANO_RIGHT.pkl"
+    right = path if path.is_file() or path.suffix else folder / "MANO_RIGHT.pkl"
     if not right.is_file():
-        raise FileNotFoundError(f"MANO right-hand model not found: {right}; pass MANO_RIGHT.pkl or its folder")
+        raise FileNotFoundError(
+            f"MANO right-hand model not found: {right}; pass MANO_RIGHT.pkl or its folder "
+            "(MANO is obtained from https://mano.is.tue.mpg.de after a free registration)"
+        )
     models = {"right": load_hand_model(right, side="right", dtype=torch.float64)}
     left = folder / "MANO_LEFT.pkl"
     if left.is_file():
