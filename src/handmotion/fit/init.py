@@ -27,14 +27,11 @@ from handmotion.observe.observations import Observations
 
 log = logging.getLogger(__name__)
 
-#: Where an initial estimate came from (recorded in the results).
-SOURCES = ("external", "landmarks3d", "keypoints2d")
-
-
 @dataclass(frozen=True)
 class Initialization:
     """The initial motion (right hand, at the observations' frame rate), which frames
-    hold a real per-frame estimate (``present`` (T,) bool), and its ``source``."""
+    hold a real per-frame estimate (``present`` (T,) bool), and its ``source``:
+    "external", "landmarks3d" or "keypoints2d" (recorded in the results)."""
 
     motion: HandMotion
     present: torch.Tensor
