@@ -27,6 +27,7 @@ from handmotion.evaluate.simulate import SimConfig, place_in_camera, simulate
 from handmotion.hand import load_hand_model
 from handmotion.io import write_json
 from handmotion.motion.synth import generate_motion
+from handmotion.observe.detect import NoHandsDetected
 from handmotion.observe.video import Mp4Writer
 from handmotion.pipeline import RunResult, format_summary, run
 from handmotion.render import render_overlay
@@ -81,7 +82,7 @@ def _scores(result: RunResult, gt_joints: torch.Tensor, model, occluded: np.ndar
     with torch.no_grad():
         fitted = fit_result.motion.joints(model).double()
         init = fit_result.init.motion.joints(model).double()
-    detected = torch.from_numpy(np.asarray(obs.present))
+    detected = torch.tensor(obs.present)
     occl = torch.from_numpy(occluded[first : first + obs.num_frames])
     rows = {
         "per-frame (detected frames)": evaluate_motion(init, gt, mask=detected),
@@ -122,10 +123,8 @@ def run_demo(out_dir: str | Path, seed: int = 1_000_000_007, seconds: float = 5.
             result = run(video, out_dir, progress=progress, finalize=finalize, intrinsics=K, overwrite=overwrite,
                          max_hands=1, tta_views=5)
             if result.fits[0][0].detected_fraction < MIN_DETECTED_FRACTION:
-                raise ValueError("the hand was detected on too few frames")
-        except ValueError as exc:
-            if "detected" not in str(exc):  # only a detection failure switches to simulated evidence
-                raise
+                raise NoHandsDetected("the hand was detected on too few frames")
+        except NoHandsDetected as exc:  # only a detection failure switches to simulated evidence
             evidence = f"simulated 2D keypoints ({exc}); the video was not used"
             sim = simulate(truth, model, seed, SimConfig(image_size=IMAGE_SIZE, long_gaps_per_10s=1.5))
             gt_joints = sim.joints_cam

@@ -85,15 +85,14 @@ def _observations(video: Path, options: RunOptions, progress: bool) -> tuple[lis
         info = {"kind": "observations", "path": str(video)}
     else:
         from handmotion.observe.detect import detect
-        from handmotion.observe.video import probe_video
 
-        probe = probe_video(video, fps=options.fps)
         tracks = detect(video, max_hands=options.max_hands, tta=options.tta, tta_views=options.tta_views,
                         model_complexity=options.model_complexity,
                         intrinsics=options.intrinsics, mirrored_input=options.mirrored_input, fps=options.fps,
                         seed=options.seed, max_gap_s=options.max_gap_s, progress=progress)
-        info = {"kind": "video", "path": str(video), "width": probe.width, "height": probe.height,
-                "fps": probe.fps, "frames": probe.n_frames}
+        probe = tracks[0].meta["video"]  # detect records the VideoInfo it read
+        info = {"kind": "video", "path": str(video), "width": probe["width"], "height": probe["height"],
+                "fps": probe["fps"], "frames": probe["n_frames"]}
     return tracks, info, time.perf_counter() - t0
 
 
@@ -126,8 +125,11 @@ def _track_summary(obs: Observations, res: FitResult) -> dict[str, Any]:
 
 
 def _write_results(tmp: Path, video: Path, fitted, models, options: RunOptions, progress: bool) -> dict[str, float]:
+    """Write every output file into ``tmp``; returns seconds per step. Fitting is over,
+    so the models move to the CPU, where the fitted motions and the renderer live."""
     from handmotion import render
 
+    models = {side: model.to("cpu") for side, model in models.items()}
     timings: dict[str, float] = {}
     t0 = time.perf_counter()
     plot_tracks, overlay_tracks, glb_tracks = [], [], []
@@ -136,20 +138,20 @@ def _write_results(tmp: Path, video: Path, fitted, models, options: RunOptions, 
         folder = tmp / "tracks" / str(obs.track_id)
         folder.mkdir(parents=True)
         model = models[res.motion.side]
+        motion = res.motion.to(torch.float32)
         with torch.no_grad():
-            joints = res.motion.to(torch.float32, options.device).joints(model).cpu()
+            joints = motion.joints(model)
             extra = {"joints_cam": joints.numpy()}
             if options.save_vertices:
-                extra["vertices_cam"] = res.motion.to(torch.float32, options.device).vertices(model).cpu().numpy()
+                extra["vertices_cam"] = motion.vertices(model).numpy()
         res.motion.save(folder / "motion.npz", extra=extra)
         obs.save(folder / "observations.npz")
-        fitted_kp = project_points(joints.double(), torch.from_numpy(obs.K)).numpy()
+        fitted_kp = project_points(joints.double(), torch.tensor(obs.K)).numpy()
         label = f"track {obs.track_id} ({obs.side})"
         plot_tracks.append(render.TrackKeypoints(label, obs.confidence, obs.present, int(obs.meta.get("first_frame", 0)),
                                                  obs.keypoints2d_px, fitted_kp))
-        cpu_motion = res.motion.to(torch.float32)
-        overlay_tracks.append(render.OverlayTrack(cpu_motion, models[res.motion.side].to("cpu")))
-        glb_tracks.append((cpu_motion, models[res.motion.side].to("cpu"), f"track_{obs.track_id}_{obs.side}"))
+        overlay_tracks.append(render.OverlayTrack(motion, model))
+        glb_tracks.append((motion, model, f"track_{obs.track_id}_{obs.side}"))
         if res.stages:
             render.plot_loss_curves(tmp / "plots" / f"loss_track{obs.track_id}.png", res.history)
     render.plot_confidence(tmp / "plots" / "confidence.png", plot_tracks)

@@ -9,7 +9,6 @@ from __future__ import annotations
 import logging
 from dataclasses import dataclass
 
-import numpy as np
 import torch
 
 from handmotion.fit.config import FitConfig, config_to_dict, preset
@@ -52,10 +51,10 @@ def mirror_observations(obs: Observations) -> Observations:
     kp[~obs.present] = 0.0
 
     def m_aa(a):
-        return None if a is None else mirror_axis_angle(torch.from_numpy(a)).numpy()
+        return None if a is None else mirror_axis_angle(torch.tensor(a)).numpy()
 
     def m_pt(a):
-        return None if a is None else mirror_points(torch.from_numpy(a)).numpy()
+        return None if a is None else mirror_points(torch.tensor(a)).numpy()
 
     return obs.replace(
         keypoints2d_px=kp, side="right" if obs.side == "left" else "left",
@@ -113,8 +112,8 @@ def fit(
         params, reports = run_stages(obs, init, model, prior, config, progress=progress, dtype=dtype)
     motion = HandMotion(
         **{k: v.detach().cpu().to(torch.float64) for k, v in params.items()}, fps=obs.fps, side="right",
-        valid=torch.from_numpy(np.asarray(obs.present)),
-        confidence=torch.from_numpy(obs.confidence.mean(-1)),
+        valid=torch.tensor(obs.present),
+        confidence=torch.tensor(obs.confidence.mean(-1)),
         meta={"fit_config": config_to_dict(config), "init_source": init.source, "track_id": obs.track_id,
               "first_frame": int(obs.meta.get("first_frame", 0))},
     )

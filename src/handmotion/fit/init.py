@@ -98,12 +98,12 @@ def _from_landmarks(obs: Observations, model) -> tuple[dict[str, np.ndarray], np
     from handmotion.motion.ik import ik_from_landmarks
 
     motion = ik_from_landmarks(
-        landmarks3d=torch.from_numpy(obs.landmarks3d),
-        keypoints2d_px=torch.from_numpy(obs.keypoints2d_px),
-        K=torch.from_numpy(obs.K),
-        confidence=torch.from_numpy(obs.confidence),
+        landmarks3d=torch.tensor(obs.landmarks3d),
+        keypoints2d_px=torch.tensor(obs.keypoints2d_px),
+        K=torch.tensor(obs.K),
+        confidence=torch.tensor(obs.confidence),
         model=model,
-        present=torch.from_numpy(obs.present),
+        present=torch.tensor(obs.present),
         fps=obs.fps,
     )
     arrays = {k: getattr(motion, k).detach().cpu().numpy().astype(np.float64) for k in ("global_orient", "hand_pose", "transl", "betas")}

@@ -95,7 +95,7 @@ class _Problem:
     # --- prior plumbing --------------------------------------------------------------------
     def _setup_prior(self, pose_aa: torch.Tensor) -> None:
         prior_fps = float(self.prior.fps)
-        t_obs = torch.as_tensor(self.obs.timestamps, dtype=torch.float64)
+        t_obs = torch.tensor(self.obs.timestamps, dtype=torch.float64)
         t_obs = t_obs - t_obs[0]
         n_grid = int(math.floor(float(t_obs[-1]) * prior_fps + 1e-6)) + 1
         t_grid = torch.arange(n_grid, dtype=torch.float64) / prior_fps

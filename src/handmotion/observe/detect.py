@@ -45,6 +45,11 @@ log = logging.getLogger(__name__)
 Intrinsics = np.ndarray | torch.Tensor | Sequence[Sequence[float]] | dict[str, Any] | str | os.PathLike | None
 
 
+class NoHandsDetected(ValueError):
+    """The input holds no hand track (a ValueError, so callers that treat bad input
+    alike need nothing special)."""
+
+
 def resolve_intrinsics(intrinsics: Intrinsics, width: int, height: int) -> tuple[np.ndarray, str]:
     """(3, 3) float64 K and a description of where it came from.
 
@@ -240,11 +245,11 @@ def detect(
     elapsed = time.perf_counter() - started
     n_detected_frames = sum(bool(f) for f in frames)
     if n_detected_frames == 0:
-        raise ValueError(f"no hands detected in {source} ({len(frames)} frames)")
+        raise NoHandsDetected(f"no hands detected in {source} ({len(frames)} frames)")
     tracks = [t for t in link_tracks(frames, np.asarray(times), max_hands=max_hands, max_gap_s=max_gap_s)
               if t.last_frame > t.first_frame]
     if not tracks:
-        raise ValueError(f"no hands detected in {source}: only isolated single detections ({n_detected_frames} frames)")
+        raise NoHandsDetected(f"no hands detected in {source}: only isolated single detections ({n_detected_frames} frames)")
 
     settings = {
         "max_hands": max_hands, "tta": tta, "tta_views": tta_views if tta else None,
