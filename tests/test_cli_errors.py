@@ -153,6 +153,9 @@ CASES = [
          "diverged", patch=_diverging_fit),
     Case("data prepare onto an existing file",
          lambda d: ["data", "prepare", "-o", str(_write(d / "clips.npz", "mine")), "--synth", "2"], "pass --overwrite"),
+    Case("data prepare: damaged AMASS file",
+         lambda d: ["data", "prepare", "-o", str(d / "clips.npz"), "--amass", str(_damaged_amass(d / "amass")), "--synth", "0"],
+         "amass.npz is damaged"),
     Case("prior train: not a clip set",
          lambda d: ["prior", "train", "--data", str(_write(d / "c.npz", "x")), "-o", "{out}"], "not a readable"),
 ]
@@ -179,6 +182,17 @@ def _malformed_observations(path: Path) -> Path:
     arrays["image_size"] = np.array(640)  # a scalar where (w, h) belongs
     np.savez(path, **arrays)
     return path
+
+
+def _damaged_amass(root: Path) -> Path:
+    """An AMASS root whose one motion file has zeroed bytes inside its 'poses' member."""
+    path = root / "GRAB" / "s1" / "amass.npz"
+    path.parent.mkdir(parents=True)
+    np.savez(path, poses=np.random.default_rng(0).normal(0, 0.1, (200, 156)), mocap_framerate=np.array(120.0))
+    data = bytearray(path.read_bytes())
+    data[len(data) // 3 : len(data) // 3 + 64] = bytes(64)
+    path.write_bytes(bytes(data))
+    return root
 
 
 def _torch_file(path: Path) -> Path:

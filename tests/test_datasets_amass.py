@@ -93,6 +93,21 @@ def test_not_amass_files_raise(tmp_path: Path) -> None:
         load_amass_hands(tmp_path / "missing.npz")
 
 
+@pytest.mark.parametrize("damage", ["truncated", "member"])
+def test_damaged_amass_file_is_a_value_error(tmp_path: Path, damage: str) -> None:
+    """A cut-off download fails at the zip directory; zeroed bytes inside the 'poses'
+    member only fail its CRC when it is read: both are one ValueError naming the file."""
+    write_amass(tmp_path / "good.npz", 200, 120.0)
+    data = bytearray((tmp_path / "good.npz").read_bytes())
+    if damage == "truncated":
+        data = data[: len(data) // 2]
+    else:
+        data[len(data) // 3 : len(data) // 3 + 64] = bytes(64)
+    (tmp_path / "bad.npz").write_bytes(bytes(data))
+    with pytest.raises(ValueError, match="bad.npz"):
+        load_amass_hands(tmp_path / "bad.npz")
+
+
 def test_iter_amass_selects_subsets_and_names_sources(tmp_path: Path) -> None:
     write_amass(tmp_path / "GRAB" / "s1" / "apple_eat_1_stageii.npz", 200, 60.0, model="smplx", captured=("right",))
     np.savez(tmp_path / "GRAB" / "s1" / "shape.npz", betas=np.zeros(16), gender=np.array("male"))

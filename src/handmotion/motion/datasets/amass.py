@@ -20,6 +20,8 @@ from __future__ import annotations
 
 import logging
 import os
+import zipfile
+import zlib
 from pathlib import Path
 from typing import Iterator, Sequence
 
@@ -84,6 +86,8 @@ def load_amass_hands(path: str | os.PathLike, source: str | None = None) -> list
             gender = data["gender"].item() if "gender" in keys else None
         except (ValueError, TypeError) as exc:
             raise ValueError(f"{path} is not an AMASS motion file: {exc}") from exc
+        except (zipfile.BadZipFile, zlib.error, EOFError, OSError) as exc:  # a damaged member
+            raise ValueError(f"{path} is damaged ({type(exc).__name__}: {exc}); download it again") from exc
     if poses.ndim != 2 or poses.shape[1] not in HAND_SLICES:
         raise ValueError(f"{path}: poses must be (T, 156) SMPL-H or (T, 165) SMPL-X, got {poses.shape}")
     if not np.isfinite(fps) or fps <= 0:
