@@ -85,6 +85,8 @@ def test_scores_on_hand_made_cases() -> None:
     assert s["identity"] == [0, 1, 1] and s["tracks_per_hand"] == [1, 2]
     assert len(s["covered_fit"]) == 10 and np.allclose(s["covered_fit"], 10.0 / size)
     assert len(s["covered_interp"]) == 10 and max(s["covered_interp"]) < 1e-9  # straight-line motion: exact
+    # A's own detections end at frame 9 and resume at 20 exactly on hand 0: interpolated, exact too
+    assert len(s["covered_own_interp"]) == 10 and max(s["covered_own_interp"]) < 1e-9
     assert s["double_frames"] == 5  # frames 0-4: B and C on hand 1
     # C is drawn 3 hand sizes from hand 1 on frames 5-29, outside the cover window 10-19: 15 frames
     assert s["phantom_frames"] == 15
@@ -112,6 +114,7 @@ def test_quick_video_protocol_on_a_shared_clip(shared_data, request) -> None:
         assert summary[key] is not None and math.isfinite(summary[key]), key
     assert clip["hands"] == 2 and clip["tracks_per_hand"] == [1, 1] and clip["tracks_without_hand"] == 0
     assert summary["double_frames"] == 0 and summary["phantom_frames"] == 0
+    assert summary["covered_own_interp"] is not None and math.isfinite(summary["covered_own_interp"])
     assert summary["covered_frames"] >= 15 and summary["covered_missing_frames"] == 0
     assert summary["open"] < 0.06
     assert summary["covered_fit"] < 1.6 * summary["covered_interp"]  # 1.29x before, 1.52x since main's fit changes

@@ -166,6 +166,7 @@ def summarize(clips: Sequence[dict[str, Any]]) -> dict[str, Any]:
     done = [c for c in clips if "skipped" not in c]
     cov_fit = [e for c in done for e in c["covered_fit"]]
     cov_int = [e for c in done for e in c["covered_interp"]]
+    cov_own = [e for c in done for e in c["covered_own_interp"]]
     open_err = [e for c in done for e in c["open"]]
     evidence = [e for c in done for e in c["open_vs_evidence"]]
     per_kp = [np.array(c["open_per_keypoint"]) * len(c["open"]) for c in done if c["open_per_keypoint"] is not None]
@@ -178,6 +179,8 @@ def summarize(clips: Sequence[dict[str, Any]]) -> dict[str, Any]:
         "clips": [c["clip"] for c in done],
         "covered_fit": _mean(cov_fit), "covered_interp": _mean(cov_int),
         "covered_ratio": (_mean(cov_fit) / _mean(cov_int)) if cov_fit and cov_int else None,
+        "covered_own_interp": _mean(cov_own),
+        "covered_own_ratio": (_mean(cov_fit) / _mean(cov_own)) if cov_fit and cov_own else None,
         "covered_frames": len(cov_fit), "covered_missing_frames": sum(c["covered_missing_frames"] for c in done),
         "open": _mean(open_err), "open_median": float(np.median(open_err)) if open_err else None,
         "open_frames": len(open_err), "open_vs_evidence": _mean(evidence),
@@ -197,6 +200,7 @@ def summarize(clips: Sequence[dict[str, Any]]) -> dict[str, Any]:
 CLIP_COLUMNS = (
     Column("hands", "hands (clean)", "{:d}"), Column("fitted_tracks", "fitted tracks", "{:d}"),
     Column("covered_fit", "covered: fit"), Column("covered_interp", "covered: interp."),
+    Column("covered_own_interp", "covered: own evidence interp."),
     Column("open", "open: fit"), Column("double_frames", "double frames", "{:d}"),
     Column("phantom_frames", "phantom frames", "{:d}"), Column("jump_fit", "max jump: fit"),
     Column("jump_ref", "max jump: ref."),
@@ -208,6 +212,7 @@ def _clip_row(c: dict[str, Any]) -> dict[str, Any]:
         return {"label": c["clip"], "skipped": c["skipped"]}
     return {"label": c["clip"], "hands": c["hands"], "fitted_tracks": c["fitted_tracks"],
             "covered_fit": _mean(c["covered_fit"]), "covered_interp": _mean(c["covered_interp"]),
+            "covered_own_interp": _mean(c["covered_own_interp"]),
             "open": _mean(c["open"]), "double_frames": c["double_frames"], "phantom_frames": c["phantom_frames"],
             "jump_fit": max((j["fit"] for j in c["jumps"]), default=None),
             "jump_ref": max((j["reference"] for j in c["jumps"]), default=None)}
@@ -236,6 +241,8 @@ def render_markdown(report: dict[str, Any]) -> str:
             f"| covered frames: fit / interpolation | {_fmt(s['covered_fit'])} / {_fmt(s['covered_interp'])} "
             f"(ratio {_fmt(s['covered_ratio'], '{:.2f}')}, {s['covered_frames']} frames, "
             f"{s['covered_missing_frames']} without a fitted hand) | ratio <= 0.85 |",
+            f"| covered frames: fit / the fitted tracks' own detections, interpolated | {_fmt(s['covered_fit'])} / "
+            f"{_fmt(s['covered_own_interp'])} (ratio {_fmt(s['covered_own_ratio'], '{:.2f}')}) | - |",
             f"| open frames: fit vs confident reference (mean / median) | {_fmt(s['open'])} / {_fmt(s['open_median'])} "
             f"({s['open_frames']} frames; against its own evidence {_fmt(s['open_vs_evidence'])}; worst keypoints "
             f"{_worst_keypoints(s['open_per_keypoint'])}) | <= 0.05 |",

@@ -19,6 +19,11 @@ Definitions (constants below):
   against the reference (frames with no fitted hand of that identity count as missing);
   beside it, linear interpolation in time of the occluded clip's detections of that hand
   on frames that are not covered (held constant before the first / after the last).
+  That baseline knows what a user does not: where the occluder is and which detections
+  belong to the hand (the reference picks them). So also *covered error of the tracks'
+  own evidence*: on the same frames, the same fitted tracks' detections, linearly
+  interpolated over the frames each track has none (the raw detector plus interpolation,
+  what a user has without the fit).
 - *open error* (alignment): on open frames whose reference detection has a handedness
   score of at least ``CONFIDENT_SCORE`` (the detector's confidence without TTA), the
   fitted hand against the reference; also per keypoint, and against the fit's own
@@ -151,7 +156,8 @@ def score_clip(refs: list[RefHand], fits: list[FitHand], boxes: dict[int, tuple[
         votes = [v for v in votes if v >= 0]
         identity.append(int(np.bincount(votes).argmax()) if votes else None)
 
-    covered_fit, covered_interp, covered_missing = [], [], 0
+    covered_fit, covered_interp, covered_own, covered_missing = [], [], [], 0
+    own_interp = [interpolate_detections(fh.detected, fh.detections_px) if fh.detected.any() else None for fh in fits]
     open_err, open_kp, open_evidence, flex_fit, flex_ref = [], [], [], [], []
     for p, (ref, size) in enumerate(zip(refs, sizes)):
         mine = [k for k in range(len(fits)) if identity[k] == p]
@@ -171,6 +177,8 @@ def score_clip(refs: list[RefHand], fits: list[FitHand], boxes: dict[int, tuple[
             else:
                 covered_fit.append(min(keypoint_error(fits[k].keypoints2d_px[f], ref.keypoints2d_px[f], size)
                                        for k in drawn))
+                covered_own.append(min(keypoint_error(own_interp[k][f], ref.keypoints2d_px[f], size)
+                                       for k in drawn if own_interp[k] is not None))
             if interp is not None:
                 covered_interp.append(float(keypoint_error(interp[f], ref.keypoints2d_px[f], size)))
         for k in mine:
@@ -213,7 +221,8 @@ def score_clip(refs: list[RefHand], fits: list[FitHand], boxes: dict[int, tuple[
         "identity": identity, "tracks_per_hand": tracks_per_hand,
         "tracks_without_hand": sum(i is None for i in identity),
         "double_frames": double, "phantom_frames": phantom, "covered_missing_frames": covered_missing,
-        "covered_fit": covered_fit, "covered_interp": covered_interp, "open": open_err, "jumps": jumps,
+        "covered_fit": covered_fit, "covered_interp": covered_interp, "covered_own_interp": covered_own,
+        "open": open_err, "jumps": jumps,
         "open_vs_evidence": open_evidence,
         "open_per_keypoint": np.concatenate(open_kp).mean(0).tolist() if open_kp else None,
         "flexion_fit": np.concatenate(flex_fit).tolist() if flex_fit else [],
