@@ -221,3 +221,22 @@ def test_detect_real_video_one_right_hand(shared_data: Path, tmp_path: Path) -> 
     assert flipped.side == "left" and flipped.meta["side_decision"]["geometry_vote"] < -0.5
     assert flipped.meta["side_decision"]["label_vote"] < -0.5
     np.testing.assert_allclose(flipped.keypoints2d_px[0, :, 0], 1280 - obs.keypoints2d_px[0, :, 0], atol=15)
+
+
+def test_detect_in_two_processes_matches_one(shared_data: Path) -> None:
+    require("mediapipe")
+    video = shared_data / "videos" / "human_hand_video.mp4"
+    if not video.is_file():
+        pytest.skip(f"{video} not found")
+    options = dict(max_frames=8, tta_views=2, model_complexity=0, progress=False)
+    (one,) = detect(video, workers=1, **options)
+    (two,) = detect(video, workers=2, **options)
+    assert two.meta["detector"]["workers"] == 2 and one.meta["detector"]["workers"] == 1
+    np.testing.assert_array_equal(one.timestamps, two.timestamps)
+    assert one.present.all() and two.present.all()
+    # the chunks differ only where the second one starts with a palm-detector search
+    np.testing.assert_array_equal(one.keypoints2d_px[:4], two.keypoints2d_px[:4])
+    np.testing.assert_array_equal(one.confidence[:4], two.confidence[:4])
+    assert np.linalg.norm(one.keypoints2d_px[4:] - two.keypoints2d_px[4:], axis=-1).mean() < 3.0
+    with pytest.raises(ValueError, match="workers"):
+        detect(video, workers=0, **options)

@@ -127,3 +127,25 @@ def test_overlay_video_input_errors(tmp_path, model):
         left = still_motion(0, 2).replace(side="left")
         write_overlay_video(iter([background(0)]), [(left, model)], K, tmp_path / "c.mp4", fps=10.0, progress=False)
     assert not (tmp_path / "c.mp4").exists()
+
+
+def test_half_resolution_rendering_matches_full_resolution(model):
+    from handmotion.render.raster import scale_intrinsics
+
+    # the scaled camera sees a point where the resampled image has it: u' = (u + 0.5) s - 0.5
+    point = torch.tensor([[0.03, -0.02, 0.5]], dtype=torch.float64)
+    u = project_points(point, K).numpy()[0]
+    u_half = project_points(point, torch.from_numpy(scale_intrinsics(K, 0.5, 0.25))).numpy()[0]
+    np.testing.assert_allclose(u_half, (u + 0.5) * [0.5, 0.25] - 0.5)
+    w, h = 640, 480
+    K_big = default_intrinsics(w, h)
+    frame = np.full((h, w, 3), 60, np.uint8)
+    meshes = [(still_motion(0.0, 1).vertices(model)[0] * torch.tensor([1.0, 1.0, 0.6]), model.faces, (230, 159, 0))]
+    full = render_overlay(frame, meshes, K_big).astype(float)
+    half = render_overlay(frame, meshes, K_big, render_scale=0.5).astype(float)
+    covered_full, covered_half = (full != 60).any(-1), (half != 60).any(-1)
+    assert covered_full.mean() > 0.05  # the hand fills a good part of the frame
+    iou = (covered_full & covered_half).sum() / (covered_full | covered_half).sum()
+    assert iou > 0.9 and np.abs(full - half).mean() < 2.0
+    with pytest.raises(ValueError, match="render_scale"):
+        render_overlay(frame, meshes, K_big, render_scale=0.0)

@@ -93,6 +93,13 @@ def test_probe_and_stream(any_video: Path) -> None:
     for f in (first, rest[-1]):
         assert np.abs(f.image_rgb.astype(int)[24:, 20:] - colour_frame(f.index)[24:, 20:]).mean() < 8
         assert f.image_rgb[:10, :14].mean() > 230
+    # starting later: the same indices, time stamps and images from there on
+    later = list(iter_frames(video, start=7))
+    assert [f.index for f in later] == list(range(7, N)) and later[0].time_s == pytest.approx(0.7)
+    np.testing.assert_array_equal(later[0].image_rgb, rest[6].image_rgb)
+    assert list(iter_frames(video, start=N)) == []
+    with pytest.raises(ValueError, match="start"):
+        next(iter_frames(video, start=-1))
 
 
 def test_variable_frame_rate_timestamps(tmp_path: Path) -> None:
@@ -149,6 +156,9 @@ def test_image_folder(tmp_path: Path) -> None:
     np.testing.assert_array_equal(next(iter_frames(folder, fps=25, mirror=True)).image_rgb, frames[0].image_rgb[:, ::-1])
     np.testing.assert_allclose([f.time_s for f in frames], np.arange(5) / 25.0)
     np.testing.assert_array_equal(frames[3].image_rgb, colour_frame(3))  # png is lossless, RGB order kept
+    (fourth, fifth) = iter_frames(folder, fps=25, start=3)
+    assert fourth.index == 3 and fourth.time_s == pytest.approx(3 / 25) and fifth.index == 4
+    np.testing.assert_array_equal(fourth.image_rgb, frames[3].image_rgb)
     with pytest.raises(ValueError, match="frame rate"):
         probe_video(folder)
     cv2.imwrite(str(folder / "frame_999.png"), np.zeros((10, 10, 3), np.uint8))

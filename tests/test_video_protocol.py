@@ -9,6 +9,7 @@ import math
 import numpy as np
 import pytest
 
+from conftest import require
 from handmotion.evaluate.video_clips import OCCLUDER_RGB, _pack, _unpack, occluder_over, paint
 from handmotion.evaluate.video_scores import FitHand, RefHand, flexion, interpolate_detections, score_clip
 from handmotion.observe.detection import HandDetection
@@ -102,7 +103,7 @@ def test_quick_video_protocol_on_a_shared_clip(shared_data, request) -> None:
     and the fit's scores stay where they were measured (docs/benchmarks.md): open-frame
     alignment within 0.06 hand sizes, covered frames within 1.6x interpolation (the
     target, 0.85x, is not reached), finger flexion following the detector."""
-    pytest.importorskip("mediapipe")
+    require("mediapipe")
     from handmotion.evaluate.video_protocol import QUICK, run_video_protocol
 
     cache = request.config.cache.mkdir("video_protocol_detections")

@@ -16,7 +16,7 @@ from typing import Any, Callable, NamedTuple, Optional
 
 import typer
 
-from handmotion.constants import CLIP_LENGTH, DEMO_SEED, EVAL_SEED_BASE
+from handmotion.constants import CLIP_LENGTH, DEMO_SEED, EVAL_SEED_BASE, TTA_VIEWS
 from handmotion.errors import HandmotionError
 
 app = typer.Typer(add_completion=False, no_args_is_help=True, pretty_exceptions_enable=False,
@@ -107,7 +107,7 @@ def detect(
     out: Path = typer.Option(..., "-o", "--out", help="Output folder (one Observations file per track, keypoints.mp4)."),
     max_hands: int = typer.Option(2, help="Hands per frame."),
     tta: bool = typer.Option(True, "--tta/--no-tta", help="Keypoint confidence from test-time augmentation."),
-    tta_views: int = typer.Option(11, help="Augmented views per frame."),
+    tta_views: int = typer.Option(TTA_VIEWS, help="Augmented views per frame (the paper: 11)."),
     model_complexity: int = typer.Option(1, help="MediaPipe model: 0 (lite, faster) or 1 (full)."),
     intrinsics: Optional[str] = INTRINSICS,
     mirrored: bool = typer.Option(False, "--mirrored/--not-mirrored", help="The video is mirrored (selfie camera)."),

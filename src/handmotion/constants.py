@@ -20,6 +20,11 @@ NUM_BETAS = 10
 #: detect`` and ``handmotion fit`` alike; the motion prior fills the frames in between.
 MAX_GAP_S = 2.0
 
+#: Test-time-augmentation views per frame (crops of the hand through the landmark
+#: network) in ``handmotion detect`` and ``handmotion fit``; docs/speed.md measures what
+#: each number buys against the paper's 11 whole-frame views (``observe.tta.PAPER_VIEWS``).
+TTA_VIEWS = 3
+
 #: Seeds of held-out generated motions start here: training clips use seeds below it,
 #: the benchmark, the demo and the evaluations at or above it.
 EVAL_SEED_BASE = 10**9

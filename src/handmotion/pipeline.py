@@ -32,7 +32,7 @@ import torch
 from tqdm.auto import tqdm
 
 from handmotion import __version__
-from handmotion.constants import MAX_GAP_S
+from handmotion.constants import MAX_GAP_S, TTA_VIEWS
 from handmotion.fit import FitResult, fit, preset
 from handmotion.fit.config import config_to_dict
 from handmotion.geometry.camera import project_points
@@ -54,7 +54,7 @@ class RunOptions:
     intrinsics: Any = None  # None, {"fx","fy","cx","cy"}, K, or a JSON path
     max_hands: int = 2
     tta: bool = True
-    tta_views: int = 11
+    tta_views: int = TTA_VIEWS  # crop views (docs/speed.md); the paper's: 11
     max_gap_s: float = MAX_GAP_S  # a track survives detection gaps this long; the prior fills them
     model_complexity: int | None = None  # MediaPipe model: 0 lite, 1 full; None: lite with ``fast``, else full
     mirrored_input: bool = False

@@ -29,7 +29,10 @@ _EXPORTS: dict[str, str] = {
     "decide_side": "handmotion.observe.tracking",
     "link_tracks": "handmotion.observe.tracking",
     "suppress_duplicates": "handmotion.observe.tracking",
+    "HandTracker": "handmotion.observe.hand_tracker",
+    "LandmarkModel": "handmotion.observe.landmark_model",
     "tta_keypoint_sigma": "handmotion.observe.tta",
+    "crop_tta_sigma": "handmotion.observe.tta",
     "confidence_from_sigma": "handmotion.observe.tta",
     "resolve_intrinsics": "handmotion.observe.detect",
 }

@@ -1,8 +1,14 @@
 """detect: video (or folder of images) -> one Observations per hand track.
 
-Stages per frame: MediaPipe in video mode -> duplicate suppression -> optional
-test-time-augmentation confidence (a second, static-image MediaPipe on warped
-views); then over the whole video: tracking and one handedness per track.
+Stages per frame: hand tracking (``hand_tracker``: the landmark network on the
+previous frame's crop, MediaPipe's palm detector only where it is needed) ->
+duplicate suppression -> optional test-time-augmentation confidence (the landmark
+network on turned and zoomed crops, ``tta.crop_tta_sigma``); then over the whole
+video: linking into tracks and one handedness per track.
+
+Frames are processed in contiguous chunks, one process per chunk (``workers``); a
+chunk's tracker starts with a palm-detector search, so results differ from a
+single-process run only where that search replaces tracking at a chunk's first frame.
 
 With ``out_dir`` it writes, atomically (a temporary folder next to ``out_dir``,
 renamed at the end, so a failure leaves nothing half-written):
@@ -15,7 +21,6 @@ renamed at the end, so a failure leaves nothing half-written):
 
 from __future__ import annotations
 
-import contextlib
 import dataclasses
 import itertools
 import json
@@ -33,12 +38,13 @@ from handmotion import __version__
 from handmotion.geometry.camera import DEFAULT_HFOV_DEG, check_intrinsics, default_intrinsics
 from handmotion.io import atomic_dir, check_output_dir, write_json
 from handmotion.observe.detection import HandDetection
-from handmotion.constants import MAX_GAP_S, track_color
+from handmotion.constants import MAX_GAP_S, TTA_VIEWS, track_color
+from handmotion.observe.chunks import ChunkJob, default_workers, detect_stream, run_chunks
 from handmotion.observe.draw import draw_hand
-from handmotion.observe.mediapipe_detector import MediaPipeHandDetector
+from handmotion.observe.hand_tracker import DEFAULT_SEARCH_INTERVAL
 from handmotion.observe.observations import Observations
-from handmotion.observe.tracking import Track, decide_side, link_tracks, suppress_duplicates
-from handmotion.observe.tta import confidence_from_sigma, tta_keypoint_sigma
+from handmotion.observe.tracking import Track, decide_side, link_tracks
+from handmotion.observe.tta import DEFAULT_GAMMA_PX
 from handmotion.observe.video import Frame, Mp4Writer, VideoInfo, iter_frames, probe_video
 
 log = logging.getLogger(__name__)
@@ -91,7 +97,8 @@ def resolve_intrinsics(intrinsics: Intrinsics, width: int, height: int) -> tuple
     return K, source
 
 
-def _check_options(max_hands: int, tta_views: int, tta_gamma_px: float, model_complexity: int) -> None:
+def _check_options(max_hands: int, tta_views: int, tta_gamma_px: float, model_complexity: int,
+                   search_interval: int) -> None:
     if max_hands < 1:
         raise ValueError(f"max_hands must be at least 1, got {max_hands}")
     if tta_views < 2:
@@ -100,6 +107,8 @@ def _check_options(max_hands: int, tta_views: int, tta_gamma_px: float, model_co
         raise ValueError(f"tta_gamma_px must be positive, got {tta_gamma_px}")
     if model_complexity not in (0, 1):
         raise ValueError(f"model_complexity must be 0 or 1, got {model_complexity}")
+    if search_interval < 1:
+        raise ValueError(f"search_interval must be at least 1, got {search_interval}")
 
 
 def track_observations(
@@ -151,34 +160,17 @@ def _write_keypoints_video(path: Path, source: Path, fps_arg: float | None, mirr
 
 
 def detect_frames(
-    frames_in: Iterable[Frame], detector_options: dict[str, Any], tta: bool, tta_views: int = 11,
-    tta_gamma_px: float = 4.0, seed: int = 0, progress: bool = False, n_frames: int | None = None,
+    frames_in: Iterable[Frame], detector_options: dict[str, Any], tta: bool, tta_views: int = TTA_VIEWS,
+    tta_gamma_px: float = DEFAULT_GAMMA_PX, seed: int = 0, progress: bool = False, n_frames: int | None = None,
 ) -> tuple[list[list[HandDetection]], list[float], int, int]:
-    """Per frame of ``frames_in`` (one video's frames, in order; MediaPipe runs in video
-    mode with ``detector_options``): the detections (duplicates dropped, keypoint
-    confidence set) and the time stamp; also the number of duplicates dropped and of TTA
-    fallbacks to the detector score. ``n_frames`` only sizes the progress bar."""
-    frames: list[list[HandDetection]] = []
-    times: list[float] = []
-    n_duplicates = n_fallback = 0
-    with contextlib.ExitStack() as stack:
-        detector = stack.enter_context(MediaPipeHandDetector(static_image_mode=False, **detector_options))
-        tta_detector = stack.enter_context(MediaPipeHandDetector(static_image_mode=True, **detector_options)) if tta else None
-        for frame in tqdm(frames_in, total=n_frames, desc="detect", disable=not progress):
-            detections, dropped = suppress_duplicates(detector(frame.image_rgb))
-            n_duplicates += dropped
-            sigmas: list[np.ndarray | None] = [None] * len(detections)
-            if tta_detector is not None:
-                rng = np.random.default_rng([seed, frame.index])
-                sigmas = [s for s, _ in tta_keypoint_sigma(frame.image_rgb, detections, tta_detector, rng, tta_views)]
-                n_fallback += sum(s is None for s in sigmas)
-            frames.append([
-                dataclasses.replace(det, keypoint_confidence=np.full(21, det.side_score) if sigma is None
-                                    else confidence_from_sigma(sigma, tta_gamma_px))
-                for det, sigma in zip(detections, sigmas)
-            ])
-            times.append(frame.time_s)
-    return frames, times, n_duplicates, n_fallback
+    """Per frame of ``frames_in`` (one video's frames, in order, in this process; the
+    tracker of ``hand_tracker`` with ``detector_options``, its keyword arguments): the
+    detections (duplicates dropped, keypoint confidence set) and the time stamp; also the
+    number of duplicates dropped and of frames on which the palm detector ran.
+    ``n_frames`` only sizes the progress bar."""
+    with tqdm(total=n_frames, desc="detect", disable=not progress) as bar:
+        result = detect_stream(frames_in, detector_options, tta, tta_views, tta_gamma_px, seed, bar.update)
+    return result.frames, result.times, result.n_duplicates, result.n_searches
 
 
 def detect(
@@ -186,8 +178,8 @@ def detect(
     out_dir: str | os.PathLike | None = None,
     max_hands: int = 2,
     tta: bool = True,
-    tta_views: int = 11,
-    tta_gamma_px: float = 4.0,
+    tta_views: int = TTA_VIEWS,
+    tta_gamma_px: float = DEFAULT_GAMMA_PX,
     model_complexity: int = 1,
     intrinsics: Intrinsics = None,
     mirrored_input: bool = False,
@@ -199,6 +191,8 @@ def detect(
     max_gap_s: float = MAX_GAP_S,
     keypoints_video: bool = True,
     max_frames: int | None = None,
+    workers: int | None = None,
+    search_interval: int = DEFAULT_SEARCH_INTERVAL,
 ) -> list[Observations]:
     """Detect and track hands in a video or a folder of images.
 
@@ -224,6 +218,10 @@ def detect(
         max_gap_s: a track survives detection gaps up to this long.
         keypoints_video: write ``keypoints.mp4`` into ``out_dir``.
         max_frames: process only the first ``max_frames`` frames (None: all).
+        workers: detection processes, each on a contiguous chunk of frames (None:
+            ``chunks.default_workers``: one per CPU, at most ``chunks.MAX_WORKERS``).
+        search_interval: frames between palm-detector searches for further hands while
+            fewer than ``max_hands`` are tracked (see ``hand_tracker``).
 
     Returns:
         One Observations per track, in order of first appearance.
@@ -232,7 +230,7 @@ def detect(
         FileNotFoundError: missing input. ValueError: unreadable input, bad options, or
         no hands detected. FileExistsError: non-empty ``out_dir`` without ``overwrite``.
     """
-    _check_options(max_hands, tta_views, tta_gamma_px, model_complexity)
+    _check_options(max_hands, tta_views, tta_gamma_px, model_complexity, search_interval)
     if max_frames is not None and max_frames < 2:
         raise ValueError(f"max_frames must be at least 2, got {max_frames}")
     source = Path(video)
@@ -240,13 +238,18 @@ def detect(
         check_output_dir(out_dir, overwrite)  # refuse before minutes of detection
     info = probe_video(source, fps)
     K, k_source = resolve_intrinsics(intrinsics, info.width, info.height)
-    detector_options = dict(max_num_hands=max_hands, model_complexity=model_complexity,
-                            min_detection_confidence=min_detection_confidence)
+    if workers is not None and workers < 1:
+        raise ValueError(f"workers must be at least 1, got {workers}")
+    tracker_options = dict(max_num_hands=max_hands, model_complexity=model_complexity,
+                           min_detection_confidence=min_detection_confidence, search_interval=search_interval)
     started = time.perf_counter()
     n_frames = info.n_frames if max_frames is None else min(max_frames, info.n_frames)
-    frames, times, n_duplicates, n_fallback = detect_frames(
-        itertools.islice(iter_frames(source, fps, mirrored_input), n_frames), detector_options, tta, tta_views,
-        tta_gamma_px, seed, progress, n_frames)
+    n_workers = default_workers(n_frames) if workers is None else min(workers, n_frames)
+    bounds = np.linspace(0, n_frames, n_workers + 1).round().astype(int)
+    jobs = [ChunkJob(source, fps, mirrored_input, int(a), int(b), tracker_options, tta, tta_views, tta_gamma_px, seed)
+            for a, b in zip(bounds[:-1], bounds[1:])]
+    detected = run_chunks(jobs, progress)
+    frames, times, n_duplicates = detected.frames, detected.times, detected.n_duplicates
     elapsed = time.perf_counter() - started
     if len(frames) < n_frames:
         log.warning("%s: read %d of the %d frames its container announces (a truncated or damaged file?); "
@@ -263,7 +266,8 @@ def detect(
         "max_hands": max_hands, "tta": tta, "tta_views": tta_views if tta else None,
         "tta_gamma_px": tta_gamma_px if tta else None, "model_complexity": model_complexity,
         "min_detection_confidence": min_detection_confidence, "mirrored_input": mirrored_input,
-        "max_gap_s": max_gap_s, "seed": seed, "max_frames": max_frames,
+        "max_gap_s": max_gap_s, "seed": seed, "max_frames": max_frames, "workers": n_workers,
+        "search_interval": search_interval, "tta_views_on": "crops of the hand (landmark network)" if tta else None,
         "confidence_source": "tta" if tta else "detector handedness score",
     }
     meta = {
@@ -276,7 +280,7 @@ def detect(
     summary = {
         "input": str(source), "video": dataclasses.asdict(info), "settings": settings, "intrinsics": K.tolist(),
         "intrinsics_source": k_source, "n_frames": len(frames), "frames_announced": info.n_frames, "frames_with_hands": n_detected_frames,
-        "duplicates_suppressed": n_duplicates, "tta_fallbacks": n_fallback,
+        "duplicates_suppressed": n_duplicates, "palm_detector_frames": detected.n_searches,
         "detection_seconds": round(elapsed, 3), "detection_fps": round(len(frames) / elapsed, 2),
         "tracks": [{
             "track_id": o.track_id, "file": f"track_{o.track_id}.npz", "side": o.side,

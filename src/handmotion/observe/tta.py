@@ -20,6 +20,18 @@ than 2 views gets no TTA estimate (``None``) and the caller falls back to the
 detector's score. The frame's own keypoints stay the un-augmented detection.
 
 The views are independent images: the detector must be in static-image mode.
+
+Crop views (``crop_tta_sigma``, what ``detect`` runs). The whole-frame views above
+run the whole detector (palm detector included) per view. The landmark network alone
+sees only a crop around the hand (``landmark_model.roi_from_keypoints``), so the same
+augmentation is applied to that crop instead: each view is the hand's crop turned by
++-U[15, 45) degrees and zoomed by U[0.9, 1.1) about its centre, cut from the frame and
+passed to the landmark network; its keypoints come back in frame pixels. One set of
+views per frame, shared by its hands; every view finds its hand (no matching, no
+fallback). Rotating a whole frame is not the same perturbation: MediaPipe re-derives an
+upright crop from each view's palm detection, so the whole-frame views mostly measure
+how the palm detector's crop moves, the crop views how the landmark network responds
+to a turned and rescaled hand; docs/speed.md compares the two confidences.
 """
 
 from __future__ import annotations
@@ -30,17 +42,34 @@ import cv2
 import numpy as np
 from scipy.optimize import linear_sum_assignment
 
+from handmotion.constants import TTA_VIEWS
 from handmotion.observe.detection import MIN_HAND_SCALE_PX, HandDetection
+from handmotion.observe.landmark_model import LandmarkModel, roi_from_keypoints
 
 Detector = Callable[[np.ndarray], Sequence[HandDetection]]
 
 #: Official HMP settings (facts sheet): 11 views, |rotation| in [15, 45) degrees, scale [0.9, 1.1), gamma 4 px.
-DEFAULT_VIEWS = 11
+PAPER_VIEWS = 11
 DEFAULT_ROTATION_DEG = (15.0, 45.0)
 DEFAULT_SCALE = (0.9, 1.1)
 DEFAULT_GAMMA_PX = 4.0
 #: A view's detection is matched to a frame detection only within this many hand sizes.
 MATCH_GATE = 0.5
+
+
+def sample_view_angles(
+    n_views: int,
+    rng: np.random.Generator,
+    rotation_deg: tuple[float, float] = DEFAULT_ROTATION_DEG,
+    scale: tuple[float, float] = DEFAULT_SCALE,
+) -> tuple[np.ndarray, np.ndarray]:
+    """(n_views,) rotations in degrees (magnitude U[rotation_deg), random sign) and
+    (n_views,) scale factors U[scale)."""
+    if n_views < 1:
+        raise ValueError(f"n_views must be at least 1, got {n_views}")
+    magnitude = rng.uniform(rotation_deg[0], rotation_deg[1], size=n_views)
+    sign = rng.choice(np.array([-1.0, 1.0]), size=n_views)
+    return sign * magnitude, rng.uniform(scale[0], scale[1], size=n_views)
 
 
 def sample_view_transforms(
@@ -52,13 +81,9 @@ def sample_view_transforms(
 ) -> np.ndarray:
     """(n_views, 2, 3) affine maps frame pixels -> view pixels: rotation by +-U[rotation_deg)
     degrees and scaling by U[scale) about ``center_px`` (2,)."""
-    if n_views < 1:
-        raise ValueError(f"n_views must be at least 1, got {n_views}")
-    magnitude = rng.uniform(rotation_deg[0], rotation_deg[1], size=n_views)
-    sign = rng.choice(np.array([-1.0, 1.0]), size=n_views)
-    factors = rng.uniform(scale[0], scale[1], size=n_views)
+    angles, factors = sample_view_angles(n_views, rng, rotation_deg, scale)
     center = (float(center_px[0]), float(center_px[1]))
-    return np.stack([cv2.getRotationMatrix2D(center, float(a), float(s)) for a, s in zip(sign * magnitude, factors)])
+    return np.stack([cv2.getRotationMatrix2D(center, float(a), float(s)) for a, s in zip(angles, factors)])
 
 
 def apply_affine(points_px: np.ndarray, affine: np.ndarray) -> np.ndarray:
@@ -96,7 +121,7 @@ def tta_keypoint_sigma(
     detections: Sequence[HandDetection],
     detector: Detector,
     rng: np.random.Generator,
-    n_views: int = DEFAULT_VIEWS,
+    n_views: int = PAPER_VIEWS,
     rotation_deg: tuple[float, float] = DEFAULT_ROTATION_DEG,
     scale: tuple[float, float] = DEFAULT_SCALE,
 ) -> list[tuple[np.ndarray | None, int]]:
@@ -120,3 +145,42 @@ def tta_keypoint_sigma(
         for ref, cand in _match(detections, found).items():
             views[ref].append(found[cand])
     return [(keypoint_sigma_px(np.stack(v)) if len(v) >= 2 else None, len(v)) for v in views]
+
+
+def crop_view_keypoints(
+    image_rgb: np.ndarray,
+    detections: Sequence[HandDetection],
+    landmarks: LandmarkModel,
+    rng: np.random.Generator,
+    n_views: int = TTA_VIEWS,
+) -> np.ndarray:
+    """(D, n_views, 21, 2) keypoints in frame pixels that the landmark network finds in
+    ``n_views`` crop views of each of the D detections (one set of views per frame; the
+    paper's rotation and scale ranges)."""
+    angles_deg, factors = sample_view_angles(n_views, rng)
+    views = [roi_from_keypoints(d.keypoints2d_px).transformed(float(np.deg2rad(a)), float(f))
+             for d in detections for a, f in zip(angles_deg, factors)]
+    return landmarks(image_rgb, views).keypoints_px.reshape(len(detections), n_views, 21, 2)
+
+
+def crop_tta_sigma(
+    image_rgb: np.ndarray,
+    detections: Sequence[HandDetection],
+    landmarks: LandmarkModel,
+    rng: np.random.Generator,
+    n_views: int = TTA_VIEWS,
+) -> list[np.ndarray]:
+    """Per detection of the frame: sigma (21,) pixels over ``n_views`` >= 2 crop views
+    (``crop_view_keypoints``; see the module docstring).
+
+    Args:
+        image_rgb: (H, W, 3) uint8 frame.
+        detections: the frame's (un-augmented) detections.
+        landmarks: the landmark network.
+        rng: random generator (seed it per frame for reproducibility).
+    """
+    if n_views < 2:
+        raise ValueError(f"need at least 2 views, got {n_views}")
+    if not detections:
+        return []
+    return [keypoint_sigma_px(kp) for kp in crop_view_keypoints(image_rgb, detections, landmarks, rng, n_views)]

@@ -158,21 +158,28 @@ def probe_video(path: str | os.PathLike, fps: float | None = None) -> VideoInfo:
     return VideoInfo(str(path), w, h, fps_value, n_frames, duration, rotation, False)
 
 
-def iter_frames(path: str | os.PathLike, fps: float | None = None, mirror: bool = False) -> Iterator[Frame]:
+def iter_frames(path: str | os.PathLike, fps: float | None = None, mirror: bool = False,
+                start: int = 0) -> Iterator[Frame]:
     """Stream the frames of a video file or folder of images (``fps`` required for
     folders) as :class:`Frame` tuples, display rotation applied; ``mirror`` flips them
-    left-right (to undo a selfie camera's mirroring). A file that stops decoding part-way
+    left-right (to undo a selfie camera's mirroring). ``start``: the first frame index
+    to yield; earlier frames are decoded (indices and time stamps count from the
+    stream's first frame) but not converted to RGB. A file that stops decoding part-way
     (truncated) yields the frames before the damage."""
     path = Path(path)
     _check_exists(path)
+    if start < 0:
+        raise ValueError(f"start must be at least 0, got {start}")
     if mirror:
-        for frame in iter_frames(path, fps):
+        for frame in iter_frames(path, fps, start=start):
             yield frame._replace(image_rgb=np.ascontiguousarray(frame.image_rgb[:, ::-1]))
         return
     if path.is_dir():
         rate = _folder_fps(path, fps)
         size = None
         for i, file in enumerate(_image_files(path)):
+            if i < start:
+                continue
             image = _read_image(file)
             size = image.shape if size is None else size
             if image.shape != size:
@@ -195,6 +202,9 @@ def iter_frames(path: str | os.PathLike, fps: float | None = None, mirror: bool 
                     t0 = frame.time if t0 is None else t0
                     time_s = frame.time - t0
                 previous = time_s
+                if index < start:
+                    index += 1
+                    continue
                 yield Frame(index, time_s, rotate_image(frame.to_ndarray(format="rgb24"), _frame_rotation(frame)))
                 index += 1
         except av.error.FFmpegError as exc:
@@ -213,10 +223,11 @@ class Mp4Writer:
     ``with`` block raises, the temporary file is removed and ``path`` is untouched.
     Odd frame sizes are padded by one black row/column (yuv420p needs even sizes).
 
-    Use as ``with Mp4Writer(path, fps) as writer: writer.write(image_rgb)``.
+    Use as ``with Mp4Writer(path, fps) as writer: writer.write(image_rgb)``; ``crf`` and
+    ``preset`` are libx264's quality and speed settings.
     """
 
-    def __init__(self, path: str | os.PathLike, fps: float, crf: int = 23) -> None:
+    def __init__(self, path: str | os.PathLike, fps: float, crf: int = 23, preset: str = "veryfast") -> None:
         if not math.isfinite(fps) or fps <= 0:
             raise ValueError(f"fps must be positive, got {fps}")
         self.path = Path(path)
@@ -225,7 +236,7 @@ class Mp4Writer:
         self._container = av.open(str(tmp), mode="w", format="mp4")
         self._stream = self._container.add_stream("libx264", rate=Fraction(fps).limit_denominator(100000))
         self._stream.pix_fmt = "yuv420p"
-        self._stream.options = {"crf": str(crf), "preset": "veryfast"}
+        self._stream.options = {"crf": str(crf), "preset": preset}
         self._size: tuple[int, int] | None = None
         self.frames_written = 0
 

@@ -26,7 +26,7 @@ from handmotion.constants import track_color
 from handmotion.observe.draw import draw_hand
 from handmotion.observe.observations import Observations
 from handmotion.observe.video import Frame, Mp4Writer, iter_frames, probe_video
-from handmotion.render.raster import ArrayLike, Shading, composite, rasterize, shade
+from handmotion.render.raster import ArrayLike, Shading, composite, rasterize, scale_intrinsics, shade
 
 log = logging.getLogger(__name__)
 
@@ -34,6 +34,16 @@ log = logging.getLogger(__name__)
 DEFAULT_ALPHA = 0.7
 #: Motion frames posed per hand-model call while writing a video.
 _POSE_CHUNK = 64
+#: Overlay videos rasterise the meshes at most this many pixels along the frame's long
+#: side (1280x720 frames: at half resolution) and resample them onto the frame.
+RENDER_MAX_SIDE_PX = 640
+#: libx264 preset of overlay videos (docs/speed.md: about 3x faster than veryfast, files about 3x larger).
+OVERLAY_PRESET = "ultrafast"
+
+
+def render_scale_for(width: int, height: int, max_side_px: int = RENDER_MAX_SIDE_PX) -> float:
+    """Rasterisation scale for a width x height frame: at most ``max_side_px`` on the long side, never above 1."""
+    return min(1.0, max_side_px / max(width, height))
 
 
 def motion_frame_indices(motion: HandMotion) -> np.ndarray:
@@ -51,6 +61,7 @@ def render_overlay(
     shading: Shading = Shading(),
     cull_backfaces: bool = True,
     antialias: bool = True,
+    render_scale: float = 1.0,
 ) -> np.ndarray:
     """Draw meshes over a frame.
 
@@ -61,13 +72,21 @@ def render_overlay(
         K: (3, 3) intrinsics of the frame's camera.
         alpha: mesh opacity in [0, 1].
         shading, cull_backfaces, antialias: see :mod:`handmotion.render.raster`.
+        render_scale: rasterise and shade at this fraction of the frame's resolution
+            (0 < scale <= 1) and resample onto the frame (``raster.composite``).
 
     Returns:
         (H, W, 3) uint8 RGB frame with the shaded meshes blended in.
     """
     if frame_rgb.ndim != 3 or frame_rgb.shape[2] != 3:
         raise ValueError(f"frame must be (H, W, 3) RGB, got shape {frame_rgb.shape}")
-    fragments = rasterize([(v, f) for v, f, _ in meshes], K, (frame_rgb.shape[1], frame_rgb.shape[0]), cull_backfaces)
+    if not 0.0 < render_scale <= 1.0:
+        raise ValueError(f"render_scale must lie in (0, 1], got {render_scale}")
+    height, width = frame_rgb.shape[:2]
+    size = (max(1, round(width * render_scale)), max(1, round(height * render_scale)))
+    if size != (width, height):
+        K = scale_intrinsics(K, size[0] / width, size[1] / height)
+    fragments = rasterize([(v, f) for v, f, _ in meshes], K, size, cull_backfaces)
     shaded = shade(fragments, np.array([c for _, _, c in meshes], dtype=np.float64).reshape(-1, 3), shading)
     return composite(frame_rgb, fragments, shaded, alpha, antialias)
 
@@ -139,6 +158,7 @@ def write_overlay_video(
     fps: float | None = None,
     alpha: float = DEFAULT_ALPHA,
     progress: bool = True,
+    render_scale: float | None = None,
 ) -> int:
     """Write an mp4 of the video with every track's fitted mesh drawn over it.
 
@@ -157,6 +177,7 @@ def write_overlay_video(
             a video file is written at its own rate.
         alpha: mesh opacity.
         progress: show a progress bar.
+        render_scale: see ``render_overlay`` (None: ``render_scale_for`` the frame size).
 
     Returns:
         The number of frames written: one per input frame, at the input's rate.
@@ -173,11 +194,12 @@ def write_overlay_video(
     elif fps is None:
         raise ValueError("fps is required when video is an iterable of frames; pass the source video's frame rate")
     meshes = [_TrackMeshes(t) for t in tracks]
-    with Mp4Writer(out_path, fps) as writer:
+    with Mp4Writer(out_path, fps, preset=OVERLAY_PRESET) as writer:
         for index, frame in enumerate(tqdm(_frames(video, fps), total=total, desc="overlay", unit="frame",
                                            disable=not progress, leave=False)):
             drawn = [(v, m.faces, c) for m, c in zip(meshes, colors) if (v := m.vertices(index)) is not None]
-            image = render_overlay(frame, drawn, K, alpha)
+            scale = render_scale_for(frame.shape[1], frame.shape[0]) if render_scale is None else render_scale
+            image = render_overlay(frame, drawn, K, alpha, render_scale=scale)
             if side_by_side:
                 image = np.concatenate([_keypoint_panel(frame, index, observations, panel_colors), image], axis=1)
             writer.write(image)

@@ -27,6 +27,7 @@ one directional light.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from typing import Sequence
 
@@ -384,6 +385,17 @@ def shade(fragments: Fragments, colors_rgb: ArrayLike, shading: Shading = Shadin
     return out
 
 
+def scale_intrinsics(K: ArrayLike, scale_x: float, scale_y: float) -> np.ndarray:
+    """(3, 3) intrinsics of the same camera on an image resampled by (scale_x, scale_y):
+    pixel centres map as u' = (u + 0.5) * scale_x - 0.5 (and v likewise)."""
+    K_np = _as_numpy(K, np.float64).copy()
+    K_np[0] *= scale_x
+    K_np[1] *= scale_y
+    K_np[0, 2] += 0.5 * scale_x - 0.5
+    K_np[1, 2] += 0.5 * scale_y - 0.5
+    return K_np
+
+
 def composite(
     image_rgb: np.ndarray, fragments: Fragments, shaded_rgb: np.ndarray, alpha: float = 0.7, antialias: bool = True
 ) -> np.ndarray:
@@ -392,12 +404,17 @@ def composite(
     ``antialias`` softens edges: the coverage and the colour premultiplied by it are
     filtered with a 3x3 binomial kernel, so silhouettes and occlusion edges get
     fractional coverage about one pixel wide while interiors keep their colour.
+
+    Fragments rasterised at a lower resolution than the image (their ``image_size``
+    smaller, with ``scale_intrinsics`` applied to K) are resampled to the image
+    bilinearly: coverage and premultiplied colour, so edges stay soft.
     """
     if image_rgb.ndim != 3 or image_rgb.shape[2] != 3 or image_rgb.dtype != np.uint8:
         raise ValueError(f"image must be (H, W, 3) uint8 RGB, got {image_rgb.shape} {image_rgb.dtype}")
-    if tuple(image_rgb.shape[1::-1]) != fragments.image_size:
-        raise ValueError(f"image is {image_rgb.shape[1]}x{image_rgb.shape[0]} but the fragments were rasterised "
-                         f"for {fragments.image_size[0]}x{fragments.image_size[1]}")
+    height, width = image_rgb.shape[:2]
+    fw, fh = fragments.image_size
+    if fw > width or fh > height:
+        raise ValueError(f"image is {width}x{height} but the fragments were rasterised for the larger {fw}x{fh}")
     if not 0.0 <= alpha <= 1.0:
         raise ValueError(f"alpha must lie in [0, 1], got {alpha}")
     out = image_rgb.copy()
@@ -410,6 +427,16 @@ def composite(
         kernel = np.array([0.25, 0.5, 0.25], dtype=np.float32)
         coverage = cv2.sepFilter2D(coverage, -1, kernel, kernel, borderType=cv2.BORDER_CONSTANT)
         rgb = cv2.sepFilter2D(shaded_rgb, -1, kernel, kernel, borderType=cv2.BORDER_CONSTANT)
+    if (fw, fh) != (width, height):
+        sx, sy = fw / width, fh / height
+        X0, Y0 = max(math.floor((x0 + 0.5) / sx - 0.5) - 1, 0), max(math.floor((y0 + 0.5) / sy - 0.5) - 1, 0)
+        X1, Y1 = min(math.ceil((x1 - 0.5) / sx - 0.5) + 2, width), min(math.ceil((y1 - 0.5) / sy - 0.5) + 2, height)
+        # window pixel (i, j) of the image samples the fragments' window at (sx i + tx, sy j + ty)
+        to_src = np.array([[sx, 0.0, (X0 + 0.5) * sx - 0.5 - x0], [0.0, sy, (Y0 + 0.5) * sy - 0.5 - y0]])
+        flags = cv2.INTER_LINEAR | cv2.WARP_INVERSE_MAP
+        coverage = cv2.warpAffine(coverage, to_src, (X1 - X0, Y1 - Y0), flags=flags, borderMode=cv2.BORDER_CONSTANT)
+        rgb = cv2.warpAffine(rgb, to_src, (X1 - X0, Y1 - Y0), flags=flags, borderMode=cv2.BORDER_CONSTANT)
+        x0, y0, x1, y1 = X0, Y0, X1, Y1
     # out = frame (1 - alpha coverage) + alpha * premultiplied colour
     keep = 1.0 - np.float32(alpha) * coverage
     region = out[y0:y1, x0:x1].astype(np.float32)

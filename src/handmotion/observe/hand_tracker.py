@@ -1,0 +1,118 @@
+"""Video-mode hand detection that pays for the palm detector only when it needs it.
+
+MediaPipe's own video mode crops each hand from the previous frame's landmarks, but it
+runs the palm detector on every frame while it tracks fewer hands than
+``max_num_hands`` (with one hand in view and the default of two hands: every frame).
+``HandTracker`` keeps the same crop rule (``landmark_model.roi_from_keypoints``) and
+runs only the landmark network on tracked hands; the whole MediaPipe pipeline (palm
+detection + landmarks, static-image mode) runs on
+
+- the first frame, and every frame while no hand is tracked,
+- a frame where a tracked hand is lost (hand presence below ``min_tracking_confidence``),
+- every ``search_interval`` frames while fewer than ``max_num_hands`` hands are
+  tracked, so a hand entering the view is found within that many frames.
+
+A search's detections that coincide with a tracked hand (mean keypoint distance below
+``DUPLICATE_DISTANCE`` hand sizes) are dropped in favour of the tracked one, as
+MediaPipe's graph prefers tracked crops over new palm detections; tracked hands that
+converge onto one hand are merged the same way.
+
+The calls depend on each other: one tracker sees the frames of one video in order.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+
+from handmotion.observe.detection import HandDetection
+from handmotion.observe.landmark_model import HandRoi, LandmarkModel, roi_from_keypoints
+from handmotion.observe.mediapipe_detector import MediaPipeHandDetector
+from handmotion.observe.tracking import keypoint_distance
+
+#: Frames between palm-detector searches while fewer than the maximum of hands are tracked.
+DEFAULT_SEARCH_INTERVAL = 5
+#: Two detections closer than this (mean keypoint distance / hand size) are one hand.
+DUPLICATE_DISTANCE = 0.25
+
+
+def detection_from_landmarks(keypoints_px: np.ndarray, right_prob: float, world_m: np.ndarray) -> HandDetection:
+    """A HandDetection from the landmark network's output for one crop."""
+    side = "right" if right_prob >= 0.5 else "left"
+    return HandDetection(keypoints_px, side, right_prob if side == "right" else 1.0 - right_prob, world_m)
+
+
+class HandTracker:
+    """Callable ``tracker(image_rgb) -> list[HandDetection]`` over the frames of one video.
+
+    Args:
+        max_num_hands: at most this many hands per frame.
+        model_complexity: 0 (lite) or 1 (full), for both networks.
+        min_detection_confidence: palm detector threshold of the searches.
+        min_tracking_confidence: a tracked hand whose presence probability falls below
+            this is lost.
+        search_interval: frames between searches while fewer than ``max_num_hands``
+            hands are tracked (1: every frame, as MediaPipe's own video mode).
+    """
+
+    def __init__(
+        self,
+        max_num_hands: int = 2,
+        model_complexity: int = 1,
+        min_detection_confidence: float = 0.5,
+        min_tracking_confidence: float = 0.5,
+        search_interval: int = DEFAULT_SEARCH_INTERVAL,
+    ) -> None:
+        if search_interval < 1:
+            raise ValueError(f"search_interval must be at least 1, got {search_interval}")
+        if not 0.0 <= min_tracking_confidence <= 1.0:
+            raise ValueError(f"min_tracking_confidence must lie in [0, 1], got {min_tracking_confidence}")
+        self._search = MediaPipeHandDetector(static_image_mode=True, max_num_hands=max_num_hands,
+                                             model_complexity=model_complexity,
+                                             min_detection_confidence=min_detection_confidence)
+        self.landmarks = LandmarkModel(model_complexity)
+        self.max_num_hands = max_num_hands
+        self.min_tracking_confidence = min_tracking_confidence
+        self.search_interval = search_interval
+        self._rois: list[HandRoi] = []
+        self._since_search = 0
+        #: Frames so far on which the palm detector ran.
+        self.n_searches = 0
+
+    def __call__(self, image_rgb: np.ndarray) -> list[HandDetection]:
+        tracked: list[HandDetection] = []
+        lost = False
+        if self._rois:
+            out = self.landmarks(image_rgb, self._rois)
+            for i in range(len(self._rois)):
+                if out.presence[i] < self.min_tracking_confidence:
+                    lost = True
+                    continue
+                det = detection_from_landmarks(out.keypoints_px[i], float(out.right_prob[i]), out.world_m[i])
+                if all(keypoint_distance(det, other) >= DUPLICATE_DISTANCE for other in tracked):
+                    tracked.append(det)
+        self._since_search += 1
+        if len(tracked) < self.max_num_hands and (not tracked or lost or self._since_search >= self.search_interval):
+            self.n_searches += 1
+            self._since_search = 0
+            for det in self._search(image_rgb):
+                if len(tracked) < self.max_num_hands and all(
+                        keypoint_distance(det, other) >= DUPLICATE_DISTANCE for other in tracked):
+                    tracked.append(det)
+        self._rois = [roi_from_keypoints(d.keypoints2d_px) for d in tracked]
+        return tracked
+
+    @property
+    def settings(self) -> dict[str, Any]:
+        return {**self._search.settings, "static_image_mode": False, "tracker": "landmark network on the previous crop",
+                "min_tracking_confidence": self.min_tracking_confidence, "search_interval": self.search_interval}
+
+    def close(self) -> None:
+        self._search.close()
+
+    def __enter__(self) -> "HandTracker":
+        return self
+
+    def __exit__(self, *exc: Any) -> None:
+        self.close()
