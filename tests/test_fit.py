@@ -161,3 +161,26 @@ def test_default_preset_documents_its_departures_from_the_paper():
     s1, s2 = preset("default").stages
     assert (s1.weights.orient, s2.weights.orient, s2.weights.transl_smooth, s2.weights.prior) == (10.0, 10.0, 5.0, 3.0)
     assert preset("default").shape_prior_centre == "init" and preset("paper").shape_prior_centre == "zero"
+
+
+def test_fit_leaves_the_prior_trainable_and_gradient_free(sim, model):
+    """Only the latent is optimised: the prior's weights take no gradient during the fit
+    (backward skips them) and are trainable again afterwards."""
+    from handmotion.prior import load_prior
+
+    prior = load_prior("default")
+    fit(sim.observations, prior=prior, config=preset("fast", iterations=(2, 3)), model=model)
+    assert all(p.requires_grad and p.grad is None for p in prior.parameters())
+
+
+def test_subnormals_are_flushed_inside_the_block_and_restored_after():
+    from handmotion.runtime import _denormals_flushed, flushed_denormals
+
+    tiny = torch.tensor([1e-40], dtype=torch.float32)  # subnormal in float32
+    assert not _denormals_flushed() and float(tiny * 1.0) > 0
+    with flushed_denormals():
+        assert _denormals_flushed() and float(tiny * 1.0) == 0.0
+        with flushed_denormals():
+            pass
+        assert _denormals_flushed()  # a nested block restores the outer mode, not "off"
+    assert not _denormals_flushed() and float(tiny * 1.0) > 0

@@ -8,6 +8,12 @@ one thread and 271 s on two while another process kept the cores busy
 (docs/fitting.md). One thread per fit is the default; run several tracks or videos
 in parallel processes to use more cores.
 
+``flushed_denormals()`` runs a block with subnormal floats flushed to zero on the
+calling thread. Some of the shipped decoder's activations and gradients fall into the
+subnormal range (below 1.2e-38), where x86 arithmetic is many times slower; flushed, a
+fit runs about twice as fast and its result does not move (docs/fitting.md,
+``benchmarks/fit_speed.py``).
+
 Also here: where the shared real data is found (``shared_data_root``) and the one
 device check (``check_device``).
 """
@@ -36,6 +42,24 @@ def intra_op_threads(n: int | None) -> Iterator[None]:
         yield
     finally:
         torch.set_num_threads(before)
+
+
+def _denormals_flushed() -> bool:
+    """Whether this thread currently flushes subnormal floats (a subnormal operand reads as 0)."""
+    tiny = torch.tensor([1e-40], dtype=torch.float32)
+    return bool((tiny * 1.0).item() == 0.0)
+
+
+@contextlib.contextmanager
+def flushed_denormals() -> Iterator[None]:
+    """Flush subnormal floats to zero (``torch.set_flush_denormal``) inside the block and
+    restore this thread's previous mode afterwards. CPUs without the mode leave it off."""
+    before = _denormals_flushed()
+    torch.set_flush_denormal(True)
+    try:
+        yield
+    finally:
+        torch.set_flush_denormal(before)
 
 
 #: Environment variable naming the shared real-data folder (tests, benchmarks, protocols).

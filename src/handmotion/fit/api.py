@@ -20,7 +20,7 @@ from handmotion.fit.optimize import StageReport, run_stages
 from handmotion.hand.mirror import mirror_axis_angle, mirror_points
 from handmotion.motion.motion import HandMotion
 from handmotion.observe.observations import Observations
-from handmotion.runtime import intra_op_threads
+from handmotion.runtime import flushed_denormals, intra_op_threads
 
 log = logging.getLogger(__name__)
 
@@ -109,7 +109,7 @@ def fit(
     method = get_method(config.method)
     prior = _resolve_prior(prior, method)
     evidence = Evidence.from_observations(obs)  # numpy -> torch, once (float64, CPU; the objective moves it)
-    with intra_op_threads(config.num_threads):
+    with intra_op_threads(config.num_threads), flushed_denormals():
         init = initialize(evidence, model, fill_gaps=method.fill_gaps)
         params, reports = run_stages(evidence, init, model, prior, config, progress=progress, dtype=dtype)
     motion = HandMotion(

@@ -17,10 +17,12 @@ an initial estimate. What fills the gaps is the prior (or smoothness).
 
 from __future__ import annotations
 
+import contextlib
 import logging
 import math
 import time
 from dataclasses import dataclass, field
+from typing import Iterator
 
 import torch
 from tqdm.auto import tqdm
@@ -222,6 +224,21 @@ def _run_stage(problem: _Problem, stage: StageConfig, progress: bool) -> StageRe
     return report
 
 
+@contextlib.contextmanager
+def _frozen(module) -> Iterator[None]:
+    """The prior's own weights take no gradient inside the block (only the latent is
+    optimised): backward skips their weight gradients, about a quarter of stage 2's time,
+    and nothing accumulates in their ``.grad``. Restored afterwards."""
+    params = [p for p in getattr(module, "parameters", lambda: [])() if p.requires_grad]
+    for p in params:
+        p.requires_grad_(False)
+    try:
+        yield
+    finally:
+        for p in params:
+            p.requires_grad_(True)
+
+
 def run_stages(
     evidence: Evidence, init: Initialization, model, prior, config: FitConfig, progress: bool = True,
     dtype: torch.dtype = torch.float32,
@@ -232,8 +249,9 @@ def run_stages(
     betas (10,), axis-angle) and one report per stage that ran.
     """
     stages = list(config.stages)
-    problem = _Problem(evidence, init, model, prior, config, dtype)
-    reports = [_run_stage(problem, stage, progress) for stage in stages]
+    with _frozen(prior):
+        problem = _Problem(evidence, init, model, prior, config, dtype)
+        reports = [_run_stage(problem, stage, progress) for stage in stages]
     last = stages[-1] if stages else None
     with torch.no_grad():
         if last is None:
