@@ -207,7 +207,8 @@ def test_writer_round_trip_and_odd_size(tmp_path: Path) -> None:
     assert (info.width, info.height, info.n_frames) == (64, 48, 6)  # padded to even size
     assert info.fps == pytest.approx(15.0)
     frames = list(iter_frames(path))
-    assert np.abs(frames[2].image_rgb.astype(int)[20:47, 20:63] - colour_frame(2, 63, 47)[20:, 20:]).mean() < 8
+    # grey levels; 0.8 with the OpenCV I420 conversion (3.6 through libswscale)
+    assert np.abs(frames[2].image_rgb.astype(int)[20:47, 20:63] - colour_frame(2, 63, 47)[20:, 20:]).mean() < 2
 
 
 def test_writer_is_atomic(tmp_path: Path) -> None:

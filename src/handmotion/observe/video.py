@@ -252,7 +252,10 @@ class Mp4Writer:
             raise ValueError(f"frame size {w}x{h} differs from the first frame's {self._size[0]}x{self._size[1]}")
         if w % 2 or h % 2:
             image_rgb = np.pad(image_rgb, ((0, h % 2), (0, w % 2), (0, 0)))
-        frame = av.VideoFrame.from_ndarray(np.ascontiguousarray(image_rgb), format="rgb24")
+        # RGB -> I420 by OpenCV (BT.601 limited range, as libswscale's default, at about a
+        # third of its cost on a 720p frame); the encoder then takes the planes as they are
+        yuv = cv2.cvtColor(np.ascontiguousarray(image_rgb), cv2.COLOR_RGB2YUV_I420)
+        frame = av.VideoFrame.from_ndarray(yuv, format="yuv420p")
         for packet in self._stream.encode(frame):
             self._container.mux(packet)
         self.frames_written += 1
