@@ -138,13 +138,14 @@ def cached_detections(
     path: str | os.PathLike, occluder: Occluder | None, detector_options: dict[str, Any],
     cache_dir: str | os.PathLike | None, progress: bool = False,
 ) -> tuple[list[list[HandDetection]], np.ndarray]:
-    """Per-frame MediaPipe detections (video mode, duplicates suppressed, no TTA) of a clip,
+    """Per-frame detections (``hand_tracker``, duplicates suppressed, no TTA) of a clip,
     with ``occluder`` painted on, and the (T,) frame times in seconds. Read from
     ``cache_dir`` when it holds them for the same clip, occluder and settings; computed
     and stored there otherwise (``cache_dir=None``: always computed, nothing stored)."""
     from handmotion.observe.detect import detect_frames
+    from handmotion.observe.hand_tracker import TRACKER_ID
 
-    key = json.dumps({"clip": str(Path(path).resolve()), "size": Path(path).stat().st_size,
+    key = json.dumps({"clip": str(Path(path).resolve()), "size": Path(path).stat().st_size, "tracker": TRACKER_ID,
                       "occluder": occluder.key() if occluder else None, "detector": detector_options}, sort_keys=True)
     file = None
     if cache_dir is not None:

@@ -31,6 +31,9 @@ from handmotion.observe.landmark_model import HandRoi, LandmarkModel, roi_from_k
 from handmotion.observe.mediapipe_detector import MediaPipeHandDetector
 from handmotion.observe.tracking import keypoint_distance
 
+#: Names what this tracker computes; caches of its detections key on it (change it when
+#: the detections it gives change).
+TRACKER_ID = "landmark-network-tracker-1"
 #: Frames between palm-detector searches while fewer than the maximum of hands are tracked.
 DEFAULT_SEARCH_INTERVAL = 5
 #: Two detections closer than this (mean keypoint distance / hand size) are one hand.
