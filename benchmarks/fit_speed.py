@@ -2,7 +2,8 @@
 
 Run: ``python benchmarks/fit_speed.py [--threads 1] [--quick]``; the latest output
 is recorded in docs/fitting.md. Each case runs in a fresh subprocess so that its
-peak resident memory (ru_maxrss) is its own.
+peak resident memory (ru_maxrss) is its own; the timed fit follows a 2 + 2 iteration
+warm-up fit of the same track in that process.
 
 Cases (held-out generated motion, simulated evidence with 30% of frames missing):
 - 300 frames (10 s) and 1,800 frames (1 min) with the ``default`` preset;
@@ -38,6 +39,9 @@ prior = load_prior("default")
 sim = simulate(generate_motion(frames, 1_000_000_900), model, seed=9, config=SimConfig(missing_fraction=0.3))
 config = preset(name, iterations=None if iters is None else tuple(iters))
 config = dataclasses.replace(config, num_threads={threads})
+# warm-up (issue 14 times the fit "after a warm-up"): a 2 + 2 iteration fit of the same
+# track, so one-time costs (first calls into the math libraries, allocations) are not timed
+fit(sim.observations, prior=prior, config=dataclasses.replace(preset(name, iterations=(2, 2)), num_threads={threads}), model=model)
 t0 = time.perf_counter()
 res = fit(sim.observations, prior=prior, config=config, model=model)
 seconds = time.perf_counter() - t0
