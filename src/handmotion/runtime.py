@@ -3,10 +3,9 @@
 ``intra_op_threads(n)`` runs a block with PyTorch's intra-op thread count set to
 ``n`` and restores it afterwards. The fitter and the inverse kinematics work on
 small tensors (hundreds of frames, 3x3 matrices), where intra-op threads only add
-synchronisation: measured on the 2-core CI machine, one 300-frame fit took 9.8 s on
-one thread and 271 s on two while another process kept the cores busy
-(docs/fitting.md). One thread per fit is the default; run several tracks or videos
-in parallel processes to use more cores.
+synchronisation (docs/fitting.md, "Speed": a second thread makes the fit slower on
+the 2-vCPU machine, and spins against any other busy process). One thread per fit is
+the default; run several tracks or videos in parallel processes to use more cores.
 
 ``flushed_denormals()`` runs a block with subnormal floats flushed to zero on the
 calling thread. Some of the shipped decoder's activations and gradients fall into the

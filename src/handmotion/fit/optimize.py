@@ -225,11 +225,11 @@ def _run_stage(problem: _Problem, stage: StageConfig, progress: bool) -> StageRe
 
 
 @contextlib.contextmanager
-def _frozen(module) -> Iterator[None]:
+def _frozen(module: torch.nn.Module | None) -> Iterator[None]:
     """The prior's own weights take no gradient inside the block (only the latent is
     optimised): backward skips their weight gradients, about a quarter of stage 2's time,
     and nothing accumulates in their ``.grad``. Restored afterwards."""
-    params = [p for p in getattr(module, "parameters", lambda: [])() if p.requires_grad]
+    params = [p for p in module.parameters() if p.requires_grad] if isinstance(module, torch.nn.Module) else []
     for p in params:
         p.requires_grad_(False)
     try:
