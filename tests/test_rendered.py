@@ -31,6 +31,9 @@ def test_quick_rendered_protocol(quick_report):
             assert m[key] is not None and math.isfinite(m[key]), (label, key)
     rec = report["recordings"][0]
     assert rec["tracks"] == 1 and rec["detected_fraction"] > 0.5 and rec["occluded_frames"] > 0
+    # one recording: its own numbers are the pooled ones (same estimate, same frames)
+    assert rec["fitted_pa_mpjpe"] == pytest.approx(rows["fitted (HMP)"]["PA-MPJPE"])
+    assert rec["per_frame_pa_mpjpe"] == pytest.approx(rows["per-frame (detected frames)"]["PA-MPJPE"])
     # today's code with margin: the fit is hand-scale accurate and beats the per-frame estimate
     assert rows["fitted (HMP)"]["PA-MPJPE"] < 25.0
     assert rows["fitted (HMP)"]["PA-MPJPE"] < rows["per-frame (detected frames)"]["PA-MPJPE"]

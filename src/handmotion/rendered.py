@@ -157,6 +157,10 @@ def run_rendered(settings: RenderedSettings = FULL, out_dir: str | Path | None =
     model = load_hand_model("openhand", side="right")
     recs = [evaluate_recording(n, folder, model, EVAL_SEED_BASE + 1000 * seed + 700 + k, settings, progress)
             for k, n in enumerate(names)]
+    for r in recs:  # per recording: where the pooled numbers come from
+        for key, estimate, frames in (("per_frame_pa_mpjpe", "init", "detected"), ("fitted_pa_mpjpe", "fit", "all")):
+            value = pooled_joint_metrics([r["pred"][estimate]], [r["gt"]], [r["masks"][frames]])["PA-MPJPE"]
+            r["info"][key] = float(value) if np.isfinite(value) else None
     rows = {}
     for label, estimate, frames in ROWS:
         rows[label] = _finite_or_none(pooled_joint_metrics([r["pred"][estimate] for r in recs], [r["gt"] for r in recs],
@@ -189,9 +193,11 @@ def render_markdown(report: dict[str, Any]) -> str:
     for t in report["targets"]:
         lines.append(f"| {t['target']} | {fmt(t['value'])} | {fmt(t['threshold'])} | "
                      f"{ {True: 'yes', False: '**no**', None: 'n/a'}[t['reached']] } |")
-    lines += ["", "| recording | track frames | detected | occluded frames | tracks | fitted side (truth: right) | pipeline s |",
-              "| --- | ---: | ---: | ---: | ---: | --- | ---: |"]
+    lines += ["", "| recording | track frames | detected | occluded frames | tracks | fitted side (truth: right) | "
+              "per-frame PA-MPJPE (detected) | fitted PA-MPJPE | pipeline s |",
+              "| --- | ---: | ---: | ---: | ---: | --- | ---: | ---: | ---: |"]
     for r in recs:
         lines.append(f"| {r['recording']} | {r['frames']} | {100 * r['detected_fraction']:.0f}% | {r['occluded_frames']} | "
-                     f"{r['tracks']} | {r['fitted_side']} | {r['pipeline_seconds']:.0f} |")
+                     f"{r['tracks']} | {r['fitted_side']} | {fmt(r.get('per_frame_pa_mpjpe'))} | "
+                     f"{fmt(r.get('fitted_pa_mpjpe'))} | {r['pipeline_seconds']:.0f} |")
     return "\n".join(lines) + "\n"
