@@ -110,6 +110,7 @@ def test_quick_video_protocol_on_a_shared_clip(shared_data, request) -> None:
     report = run_video_protocol(QUICK, data_root=shared_data, cache_dir=cache)
     (clip,) = report["clips"]
     assert "skipped" not in clip, clip.get("skipped")
+    assert report["fit_config"]["preset"] == "fast"  # the report records the config that ran
     summary = next(iter(report["summaries"].values()))
     for key in ("covered_fit", "covered_interp", "open", "max_jump_excess", "flexion_correlation_mean"):
         assert summary[key] is not None and math.isfinite(summary[key]), key

@@ -99,9 +99,9 @@ def cover_window(ref: RefHand, fps: float) -> tuple[int, int] | None:
     return start, length
 
 
-def _fit_hands(tracks: Sequence[Track], times: np.ndarray, path: Path, preset_name: str, models, prior,
+def _fit_hands(tracks: Sequence[Track], times: np.ndarray, path: Path, config, models, prior,
                n: int) -> tuple[list[FitHand], list[dict[str, Any]]]:
-    from handmotion.fit import fit, preset
+    from handmotion.fit import fit
     from handmotion.geometry.camera import project_points
     from handmotion.observe.detect import resolve_intrinsics, track_observations
     from handmotion.observe.video import probe_video
@@ -114,7 +114,7 @@ def _fit_hands(tracks: Sequence[Track], times: np.ndarray, path: Path, preset_na
         if obs.num_frames < MIN_FIT_FRAMES:
             notes.append({"track": track.track_id, "skipped": f"shorter than {MIN_FIT_FRAMES} frames"})
             continue
-        res = fit(obs, prior=prior, config=preset(preset_name), model=models["right"])
+        res = fit(obs, prior=prior, config=config, model=models["right"])
         with torch.no_grad():
             joints = res.motion.to(torch.float32).joints(models[res.motion.side]).double()
         kp = project_points(joints, torch.tensor(K)).numpy()
@@ -130,7 +130,7 @@ def _fit_hands(tracks: Sequence[Track], times: np.ndarray, path: Path, preset_na
     return hands, notes
 
 
-def run_clip(path: Path, preset_name: str, models, prior, cache_dir: str | os.PathLike | None,
+def run_clip(path: Path, config, models, prior, cache_dir: str | os.PathLike | None,
              linker: Linker = _linker, progress: bool = False) -> dict[str, Any]:
     """Every score of one clip (``video_scores.score_clip``) plus what was run. ``linker``
     tracks the occluded clip (the reference always uses ``link_tracks``)."""
@@ -149,7 +149,7 @@ def run_clip(path: Path, preset_name: str, models, prior, cache_dir: str | os.Pa
     occluder = occluder_over(np.concatenate([kp.min(1), kp.max(1)], -1), refs[target].present, *window)
     occluded, _ = cached_detections(path, occluder, DETECTOR_OPTIONS, cache_dir, progress)
     t0 = time.perf_counter()
-    fits, notes = _fit_hands(linker(occluded, times), times, path, preset_name, models, prior, n)
+    fits, notes = _fit_hands(linker(occluded, times), times, path, config, models, prior, n)
     boxes = {occluder.first_frame + k: b for k, b in enumerate(occluder.boxes_px)}
     scores = score_clip(refs, fits, boxes)
     return {"clip": clip_name(path), "frames": n, "fps": round(fps, 3), "covered_hand": target,
@@ -262,11 +262,13 @@ def render_markdown(report: dict[str, Any]) -> str:
 def run_video_protocol(
     settings: VideoSettings = VideoSettings(), data_root: str | os.PathLike | None = None,
     cache_dir: str | os.PathLike | None = None, out_dir: str | os.PathLike | None = None,
-    linker: Linker = _linker, progress: bool = False,
+    linker: Linker = _linker, progress: bool = False, config=None,
 ) -> dict[str, Any]:
     """Run the protocol on ``settings.clips``; returns the report (per clip and pooled over
     the tune and report splits) and, with ``out_dir``, writes video.md and video.json.
-    Raises FileNotFoundError when the shared clips are absent."""
+    ``config`` (a FitConfig) replaces ``settings.preset``'s (tuning scripts); the report
+    records the one that ran. Raises FileNotFoundError when the shared clips are absent."""
+    from handmotion.fit import config_to_dict, preset
     from handmotion.hand import load_hand_model, mirror_hand_model
     from handmotion.prior import load_prior
     from handmotion.runtime import shared_data_root
@@ -282,16 +284,17 @@ def run_video_protocol(
     right = load_hand_model("openhand", side="right")
     models = {"right": right, "left": mirror_hand_model(right)}
     prior = load_prior("default")
+    config = preset(settings.preset) if config is None else config
     clips = []
     for name in settings.clips:
         log.info("video protocol: %s", name)
-        clips.append(run_clip(paths[name], settings.preset, models, prior, cache_dir, linker, progress))
+        clips.append(run_clip(paths[name], config, models, prior, cache_dir, linker, progress))
     splits = {"report clips (held out)": [c for c in clips if c["clip"] in REPORT_CLIPS],
               "tuning clips": [c for c in clips if c["clip"] in TUNE_CLIPS]}
     report = {
         "what": "handmotion video protocol (issue 12): painted occluders on real clips, fit vs the clean clip",
         "version": __version__, "settings": dataclasses.asdict(settings), "max_gap_s": MAX_GAP_S,
-        "detector": DETECTOR_OPTIONS, "cover_s": COVER_S,
+        "detector": DETECTOR_OPTIONS, "cover_s": COVER_S, "fit_config": config_to_dict(config),
         "summaries": {k: summarize(v) for k, v in splits.items() if v},
         "clips": clips,
     }
