@@ -65,6 +65,26 @@ def test_initialisation_from_keypoints_alone(sim, model):
     assert res.stages[0].history[-1]["kp2d"] < 0.8 * res.stages[0].history[0]["kp2d"]
 
 
+def test_translation_acceleration_term_removes_jitter_not_motion(sim, model):
+    """The default's acceleration term (fit/config.py) takes the frame-to-frame jitter out
+    of the fitted translation, and brings it closer to the true translation."""
+    on = preset("fast", method="stage1")
+    assert on.stages[0].weights.transl_accel > 0
+    off = dataclasses.replace(on, stages=tuple(
+        dataclasses.replace(s, weights=dataclasses.replace(s.weights, transl_accel=0.0)) for s in on.stages))
+    truth = sim.motion_cam.transl.to(torch.float64)
+
+    def second_difference_rms(transl):
+        return float((transl[2:] - 2 * transl[1:-1] + transl[:-2]).norm(dim=-1).pow(2).mean().sqrt())
+
+    fitted = {name: fit(sim.observations, config=cfg, model=model).motion.transl.to(torch.float64)
+              for name, cfg in (("on", on), ("off", off))}
+    ratio = second_difference_rms(fitted["on"]) / second_difference_rms(fitted["off"])
+    assert ratio < 0.6, ratio  # 0.41 measured
+    err = {k: float((v - truth).norm(dim=-1).mean()) for k, v in fitted.items()}
+    assert err["on"] < 0.9 * err["off"], err  # 29 mm against 42 measured
+
+
 def test_stage1_improves_smoothness_and_keeps_pose(sim, model):
     slerp = fit(sim.observations, config=quick("slerp"), model=model)
     stage1 = fit(sim.observations, config=quick("stage1", (60, 0)), model=model)

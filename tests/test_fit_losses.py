@@ -68,6 +68,26 @@ def test_smoothness_terms_scale_with_fps():
     assert float(losses.translation_smoothness_loss(t[:1], rate=30.0)) == 0.0
 
 
+def test_translation_acceleration_is_free_at_constant_velocity():
+    # constant velocity, on a regular and on an irregular time base: no cost
+    times = torch.tensor([0.0, 0.1, 0.3, 0.35, 0.5], dtype=torch.float64)
+    t = torch.zeros(5, 3, dtype=torch.float64)
+    t[:, 0] = 2.0 * times  # 2 m/s
+    assert float(losses.translation_acceleration_loss(t, rate=1.0 / torch.diff(times))) < 1e-20
+    t_reg = torch.zeros(4, 3, dtype=torch.float64)
+    t_reg[:, 2] = 0.01 * torch.arange(4, dtype=torch.float64)
+    assert float(losses.translation_acceleration_loss(t_reg, rate=30.0)) < 1e-20
+    # one frame displaced by d at 30 fps: second differences d, -2d, d (times fps^2), mean over 3 interior frames
+    t_jit = torch.zeros(5, 3, dtype=torch.float64)
+    t_jit[2, 1] = 0.001
+    expected = 0.5 * (900 * 0.001) ** 2 * (1 + 4 + 1) / 3
+    assert math.isclose(float(losses.translation_acceleration_loss(t_jit, rate=30.0)), expected, rel_tol=1e-9)
+    # per-pair rates equal to the frame rate give the same number
+    assert math.isclose(float(losses.translation_acceleration_loss(t_jit, rate=torch.full((4,), 30.0))), expected,
+                        rel_tol=1e-9)
+    assert float(losses.translation_acceleration_loss(t_jit[:2], rate=30.0)) == 0.0
+
+
 def test_shape_prior():
     assert float(losses.shape_prior_loss(torch.tensor([3.0, 4.0] + [0.0] * 8))) == 25.0
 

@@ -13,7 +13,7 @@ lambda_tr=1, lambda_os=1, lambda_beta=10, lambda_2D=0.05, lambda_MP=300 (no
 translation smoothness listed for stage 2, so 0). Iterations, lr 0.05, the
 StepLR(200, 0.7) schedule and gradient clipping at 5 are the authors' code's.
 
-``default``: the paper's terms with five changes measured on held-out generated
+``default``: the paper's terms with six changes measured on held-out generated
 sequences with 30% of frames missing (docs/fitting.md): the orientation data
 weight is 10 in both stages (paper: 3 and 2), stage 2 keeps the translation
 smoothness of stage 1 (lambda_ts=5; without it the per-frame translation jitters
@@ -25,7 +25,9 @@ depth); and (issue 12) stage 2 keeps the per-frame 3D landmarks (MediaPipe's wor
 landmarks) in the objective, a robust centroid-relative term (``DEFAULT_LANDMARKS3D_WEIGHT``):
 without it, on real motion with exact evidence, the 2D term alone pulls the fit away from
 its near-perfect start (the hand model's keypoints differ from a tracker's by a few mm, and
-2D says nothing about depth). Iterations 100 + 150: as accurate as 150 + 250 and 400 + 400 on the
+2D says nothing about depth); and (issue 12) both stages penalise the translation's
+acceleration (``DEFAULT_TRANSL_ACCEL_WEIGHT``; not in the paper), which stops the per-frame
+translation jittering. Iterations 100 + 150: as accurate as 150 + 250 and 400 + 400 on the
 measured sequences, and inside the 10 s budget for 300 frames (docs/fitting.md).
 
 ``fast``: ``default`` with 60 + 100 iterations.
@@ -55,6 +57,7 @@ class LossWeights:
     shape: float = 0.0  # lambda_beta: |betas|^2
     orient_smooth: float = 0.0  # lambda_os: (fps * geodesic(R_t+1, R_t))^2 / 2
     transl_smooth: float = 0.0  # lambda_ts: (fps * |tau_t+1 - tau_t|)^2 / 2 (m^2/s^2)
+    transl_accel: float = 0.0  # |second difference of tau over the time steps|^2 / 2 (m^2/s^4); not in the paper
     kp2d: float = 0.0  # lambda_2D: confidence-weighted Geman-McClure of the reprojection error (px^2)
     prior: float = 0.0  # lambda_MP: the prior's negative log-likelihood of the latent
     pose_smooth: float = 0.0  # the "no prior" baseline's smoothness of the local pose (rad^2/s^2)
@@ -149,12 +152,25 @@ def paper_stages(iterations: tuple[int, int] = PAPER_ITERATIONS, lr: float = 0.0
 DEFAULT_LANDMARKS3D_WEIGHT = 3e5
 
 
+#: Weight of the translation's acceleration term in both stages of ``default`` and
+#: ``fast`` (issue 12, chosen on the video protocol's tuning clips:
+#: ``python benchmarks/video_tuning.py``, table in docs/benchmarks.md). The paper's
+#: velocity term (lambda_ts) is far too weak against the 2D term to stop the per-frame
+#: translation jittering (the fitted wrist moved up to 30 px between frames where the
+#: detected one moved 3), and made strong enough it holds back fast hands; an
+#: acceleration term leaves motion at constant velocity free and carries a hand
+#: through an occlusion at its speed.
+DEFAULT_TRANSL_ACCEL_WEIGHT = 0.3
+
+
 def default_stages(iterations: tuple[int, int] = DEFAULT_ITERATIONS) -> tuple[StageConfig, StageConfig]:
     """The ``default`` preset's stages: the paper's, with the measured changes of the
     module docstring."""
     s1, s2 = paper_stages(iterations)
-    s1 = dataclasses.replace(s1, weights=dataclasses.replace(s1.weights, orient=10.0))
+    s1 = dataclasses.replace(s1, weights=dataclasses.replace(s1.weights, orient=10.0,
+                                                              transl_accel=DEFAULT_TRANSL_ACCEL_WEIGHT))
     s2 = dataclasses.replace(s2, weights=dataclasses.replace(s2.weights, orient=10.0, transl_smooth=5.0, prior=3.0,
+                                                              transl_accel=DEFAULT_TRANSL_ACCEL_WEIGHT,
                                                               landmarks3d=DEFAULT_LANDMARKS3D_WEIGHT))
     return s1, s2
 

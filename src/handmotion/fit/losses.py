@@ -95,6 +95,24 @@ def translation_smoothness_loss(transl: torch.Tensor, rate: float | torch.Tensor
     return 0.5 * ((step * _per_step(rate, step)) ** 2).sum(-1).mean()
 
 
+def translation_acceleration_loss(transl: torch.Tensor, rate: float | torch.Tensor) -> torch.Tensor:
+    """Mean over the interior frames of ``|a_t|^2 / 2`` for (T, 3) translations (m^2/s^4),
+    ``a_t`` the second difference over the local time steps (m/s^2); ``rate`` as in
+    ``rotation_smoothness_loss``. Zero for motion at constant velocity, so it removes
+    frame-to-frame jitter without holding back a hand that moves fast."""
+    if transl.shape[0] < 3:
+        return transl.sum() * 0.0
+    step = transl[1:] - transl[:-1]
+    r = _per_step(rate, step)
+    vel = step * r
+    if isinstance(r, torch.Tensor):
+        dt = 1.0 / r
+        acc = (vel[1:] - vel[:-1]) / (0.5 * (dt[1:] + dt[:-1]))
+    else:
+        acc = (vel[1:] - vel[:-1]) * r
+    return 0.5 * (acc**2).sum(-1).mean()
+
+
 def landmark3d_loss(
     joints_cam: torch.Tensor, landmarks3d: torch.Tensor, confidence: torch.Tensor, sigma_m: float
 ) -> torch.Tensor:

@@ -159,6 +159,8 @@ class _Problem:
             out["orient_smooth"] = losses.rotation_smoothness_loss(orient, self.rate)
         if w.transl_smooth:
             out["transl_smooth"] = losses.translation_smoothness_loss(transl, self.rate)
+        if w.transl_accel:
+            out["transl_accel"] = losses.translation_acceleration_loss(transl, self.rate)
         if w.prior and "latent" in stage.variables:
             out["prior"] = self.prior.latent_nll(self.vars["latent"]).mean()
         if w.pose_smooth and "latent" in stage.variables:

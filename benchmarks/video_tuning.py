@@ -1,0 +1,62 @@
+"""Fit settings on the video protocol's tuning clips (issue 12): ``handmotion benchmark
+--protocol video`` (the same clips, occluders, detections and scores) with variants of the
+``default`` preset's translation terms. Tuning clips only (``TUNE_CLIPS``) unless
+``--report`` is given, which scores the held-out clips as well (for the report after the
+choice, never to choose).
+
+Detections come from the protocol's cache (``--cache``, the CLI's default), so after the
+first run each variant costs only the fits.
+
+    PYTHONPATH=src python benchmarks/video_tuning.py
+    PYTHONPATH=src python benchmarks/video_tuning.py --variants "acceleration 1" --report
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import time
+
+from handmotion.evaluate.video_protocol import REPORT_CLIPS, TUNE_CLIPS, VideoSettings, run_video_protocol
+from handmotion.fit import preset
+
+
+def with_weights(config, **weights):
+    """``config`` with these loss weights in every stage."""
+    return dataclasses.replace(config, stages=tuple(
+        dataclasses.replace(s, weights=dataclasses.replace(s.weights, **weights)) for s in config.stages))
+
+
+def variants() -> dict[str, object]:
+    base = preset("default")
+    out = {"translation acceleration 0 (velocity term only, the paper's)": with_weights(base, transl_accel=0.0)}
+    for w in (0.3, 1.0, 3.0, 10.0):
+        out[f"translation acceleration {w:g}"] = with_weights(base, transl_accel=w)
+    out["acceleration 0, velocity weight 500 (100x)"] = with_weights(base, transl_accel=0.0, transl_smooth=500.0)
+    return out
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--cache", default="out/cache/video")
+    ap.add_argument("--variants", nargs="*", default=None, help="run only the variants whose name contains one of these")
+    ap.add_argument("--report", action="store_true", help="also score the held-out clips")
+    args = ap.parse_args()
+    clips = TUNE_CLIPS + (REPORT_CLIPS if args.report else ())
+    print("| variant | clips | covered: fit / interp. (ratio) | open: mean / median | jumps above ref. (largest excess) | "
+          "phantom | double | flexion r | s |\n| --- | --- | --- | --- | --- | ---: | ---: | ---: | ---: |")
+    for name, config in variants().items():
+        if args.variants is not None and not any(v in name for v in args.variants):
+            continue
+        t0 = time.perf_counter()
+        report = run_video_protocol(VideoSettings(clips=clips), cache_dir=args.cache, config=config)
+        for split, s in report["summaries"].items():
+            print(f"| {name} | {split.split(' ')[0]} | {s['covered_fit']:.3f} / {s['covered_interp']:.3f} "
+                  f"({s['covered_ratio']:.2f}) | {s['open']:.3f} / {s['open_median']:.3f} | "
+                  f"{s['hands_jump_above_reference']} of {s['fitted_hands']} ({s['max_jump_excess']:.3f}) | "
+                  f"{s['phantom_frames']} | {s['double_frames']} | {s['flexion_correlation_mean']:.2f} | "
+                  f"{time.perf_counter() - t0:.0f} |", flush=True)
+
+
+if __name__ == "__main__":
+    main()
