@@ -8,6 +8,8 @@ fit; printed: PA-MPJPE (all frames, inside gaps) and RA-ACC against the recorded
     PYTHONPATH=src python benchmarks/real_motion_diagnostics.py                # exact evidence
     PYTHONPATH=src python benchmarks/real_motion_diagnostics.py --noisy --seconds 3 \\
         --names grab__right_12 flapping__left_23                               # the protocol's detector
+    PYTHONPATH=src python benchmarks/real_motion_diagnostics.py --noisy --seconds 4 --training-split \\
+        --methods hmp --variants "scale" "default" "smoothness"               # the 3D term's scale
 """
 
 from __future__ import annotations
@@ -50,8 +52,13 @@ def variants(method: str) -> dict[str, object]:
         out["hmp without the 3D term, prior weight 0"] = replace_stage(base, "stage2", landmarks3d=0.0, prior=0.0)
         out["hmp without the 3D term, Geman-McClure 5 px"] = dataclasses.replace(
             replace_stage(base, "stage2", landmarks3d=0.0), gm_sigma_px=5.0)
-        for w in (1e5, 1e6):
+        for w in (3e4, 5e4, 1e5, 1e6):
             out[f"hmp 3D landmark weight {w:g}"] = replace_stage(base, "stage2", landmarks3d=w)
+        for mm in (10, 20, 30, 50):
+            out[f"hmp 3D Geman-McClure scale {mm} mm"] = dataclasses.replace(base, gm_sigma_m=mm / 1000)
+        out["hmp 3D scale 30 mm, weight 1.5e5"] = dataclasses.replace(
+            replace_stage(base, "stage2", landmarks3d=1.5e5), gm_sigma_m=0.03)
+        out["hmp with pose smoothness 1 (as the no-prior row)"] = replace_stage(base, "stage2", pose_smooth=1.0)
     return out
 
 
@@ -61,7 +68,13 @@ def main() -> None:
     ap.add_argument("--names", nargs="*", default=list(TUNING))
     ap.add_argument("--noisy", action="store_true", help="the protocol's detector instead of exact evidence")
     ap.add_argument("--methods", nargs="*", default=["hmp", "pca", "gmm", "no-prior"])
+    ap.add_argument("--training-split", action="store_true",
+                    help="every recording outside LEAP_VALIDATION_RECORDINGS instead of --names")
+    ap.add_argument("--variants", nargs="*", default=None, help="run only the variants whose name contains one of these")
     args = ap.parse_args()
+    if args.training_split:
+        folder = shared_data_root() / "real_motion" / "leap"
+        args.names = sorted(p.stem for p in folder.glob("*.npz") if p.stem not in LEAP_VALIDATION_RECORDINGS)
     if set(args.names) & set(LEAP_VALIDATION_RECORDINGS):
         raise SystemExit("tune on the training split only (not LEAP_VALIDATION_RECORDINGS)")
     model = load_hand_model("openhand", side="right")
@@ -79,6 +92,8 @@ def main() -> None:
         show(row, rm.evaluate_rows(seqs, [row], model)[row]["metrics"], time.perf_counter() - t0)
     for method in args.methods:
         for name, config in variants(method).items():
+            if args.variants is not None and not any(v in name for v in args.variants):
+                continue
             t0 = time.perf_counter()
             preds = []
             for s in seqs:

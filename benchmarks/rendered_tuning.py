@@ -1,0 +1,137 @@
+"""Fit settings on the rendered protocol's tuning split (issue 12): the training-split Leap
+recordings (those the shipped prior was trained on; ``LEAP_VALIDATION_RECORDINGS`` are the
+report split and are refused) rendered and detected exactly as ``handmotion benchmark
+--protocol rendered`` does, then refitted with stage-2 variants of the ``default`` preset.
+
+The detections do not depend on the fit settings, so each recording is rendered and run
+through ``pipeline.run`` once; the fitted track's Observations, ground truth and occluder
+mask are kept in ``--cache`` (a pickle per recording) and every variant refits them.
+Printed per variant, PA-MPJPE (mm) against the rendered motion's joints: the fit over all
+frames and over the occluded frames, on the tracks fitted as right hands (the rendered
+hand's side) and on all tracks; the per-frame estimate (detected frames) for reference.
+Recording k is rendered with seed ``EVAL_SEED_BASE + 800 + k`` (the report split uses
+``+ 700 + k``).
+
+    PYTHONPATH=src python benchmarks/rendered_tuning.py                  # all variants
+    PYTHONPATH=src python benchmarks/rendered_tuning.py --variants default "3D weight"
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import pickle
+import tempfile
+import time
+from pathlib import Path
+
+import torch
+
+from handmotion.constants import EVAL_SEED_BASE
+from handmotion.evaluate.rows import pooled_joint_metrics
+from handmotion.fit import fit, preset
+from handmotion.hand import load_hand_model, mirror_hand_model
+from handmotion.motion.datasets.trajectories import LEAP_VALIDATION_RECORDINGS
+from handmotion.pipeline import run
+from handmotion.prior import load_prior
+from handmotion.rendered import FULL, _render
+from handmotion.runtime import shared_data_root
+
+#: Seed offset of the tuning renders (the report split's is 700).
+SEED_OFFSET = 800
+
+
+def replace_stage2(config, **weights):
+    """``config`` with stage 2's loss weights replaced."""
+    stages = tuple(dataclasses.replace(s, weights=dataclasses.replace(s.weights, **weights)) if s.name == "stage2" else s
+                   for s in config.stages)
+    return dataclasses.replace(config, stages=stages)
+
+
+def variants() -> dict[str, object]:
+    base = preset("default")
+    out = {"default (3D weight 3e5, 3D scale 10 mm, 2D weight 0.05)": base}
+    for w in (0.0, 1e4, 3e4, 5e4, 1e5, 2e5, 1e6):
+        out[f"3D weight {w:g}"] = replace_stage2(base, landmarks3d=w)
+    out["3D scale 30 mm"] = dataclasses.replace(base, gm_sigma_m=0.03)
+    for w in (0.02, 0.2):
+        out[f"2D weight {w:g}"] = replace_stage2(base, kp2d=w)
+    out["3D weight 1e5, 2D weight 0.2"] = replace_stage2(base, landmarks3d=1e5, kp2d=0.2)
+    return out
+
+
+def detect_split(folder: Path, names: list[str], cache: Path, model) -> list[dict]:
+    """Render + ``pipeline.run`` each recording once (cached): the longest fitted track."""
+    cache.mkdir(parents=True, exist_ok=True)
+    out = []
+    for k, name in enumerate(names):
+        path = cache / f"{name}.pkl"
+        if not path.is_file():
+            seed = EVAL_SEED_BASE + SEED_OFFSET + k
+            with tempfile.TemporaryDirectory() as tmp:
+                video = Path(tmp) / f"{name}.mp4"
+                gt, occluded, K = _render(name, folder, model, seed, FULL, video)
+                result = run(video, Path(tmp) / "out", progress=False, intrinsics=K, max_hands=1, fast=FULL.fast,
+                             tta=FULL.tta, seed=seed)
+            obs, _ = max(result.fits, key=lambda pair: pair[0].num_frames)
+            first = int(obs.meta.get("first_frame", 0))
+            frames = slice(first, first + obs.num_frames)
+            tmp_path = path.with_suffix(".tmp")
+            tmp_path.write_bytes(pickle.dumps({"name": name, "obs": obs, "gt": gt[frames], "occluded": occluded[frames]}))
+            tmp_path.replace(path)
+        out.append(pickle.loads(path.read_bytes()))
+        print(f"{name}: {out[-1]['obs'].num_frames} frames, fitted as {out[-1]['obs'].side}", flush=True)
+    return out
+
+
+def score(recs: list[dict], config, model, prior) -> dict[str, float]:
+    preds, inits, gts, detected, occluded, right = [], [], [], [], [], []
+    for r in recs:
+        res = fit(r["obs"], prior=prior, config=config, model=model)
+        side_model = model if res.motion.side == "right" else mirror_hand_model(model)
+        init = res.init.motion if res.motion.side == "right" else res.init.motion.mirrored()
+        with torch.no_grad():
+            preds.append(res.motion.joints(side_model).double())
+            inits.append(init.joints(side_model).double())
+        gts.append(r["gt"])
+        detected.append(res.init.present.clone())
+        occluded.append(r["occluded"])
+        right.append(res.motion.side == "right")
+
+    def pa(pred, masks, keep):
+        idx = [i for i in range(len(recs)) if keep[i]]
+        return pooled_joint_metrics([pred[i] for i in idx], [gts[i] for i in idx], [masks[i] for i in idx])["PA-MPJPE"]
+
+    every = [torch.ones_like(m) for m in detected]
+    r_only, all_ = right, [True] * len(recs)
+    return {"fit right": pa(preds, every, r_only), "occluded right": pa(preds, occluded, r_only),
+            "per-frame right": pa(inits, detected, r_only), "fit all": pa(preds, every, all_),
+            "occluded all": pa(preds, occluded, all_), "per-frame all": pa(inits, detected, all_)}
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--cache", type=Path, default=Path("out/cache/rendered_tuning"))
+    ap.add_argument("--variants", nargs="*", default=None, help="run only the variants whose name contains one of these")
+    args = ap.parse_args()
+    folder = shared_data_root() / "real_motion" / "leap"
+    names = sorted(p.stem for p in folder.glob("*.npz") if p.stem not in LEAP_VALIDATION_RECORDINGS)
+    model = load_hand_model("openhand", side="right")
+    prior = load_prior("default")
+    recs = detect_split(folder, names, args.cache, model)
+    n_right = sum(r["obs"].side == "right" for r in recs)
+    print(f"\ntuning split: {len(recs)} recordings, {n_right} fitted as right hands (the rendered side)\n")
+    print("| variant | fit, right tracks | occluded, right | per-frame, right | fit, all tracks | occluded, all | "
+          "per-frame, all | s |\n| --- | ---: | ---: | ---: | ---: | ---: | ---: | ---: |")
+    for name, config in variants().items():
+        if args.variants is not None and not any(v in name for v in args.variants):
+            continue
+        t0 = time.perf_counter()
+        m = score(recs, config, model, prior)
+        print(f"| {name} | {m['fit right']:.2f} | {m['occluded right']:.2f} | {m['per-frame right']:.2f} | "
+              f"{m['fit all']:.2f} | {m['occluded all']:.2f} | {m['per-frame all']:.2f} | {time.perf_counter() - t0:.0f} |",
+              flush=True)
+
+
+if __name__ == "__main__":
+    main()
