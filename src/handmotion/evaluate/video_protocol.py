@@ -268,7 +268,8 @@ def run_video_protocol(
     the tune and report splits) and, with ``out_dir``, writes video.md and video.json.
     ``config`` (a FitConfig) replaces ``settings.preset``'s (tuning scripts); the report
     records the one that ran. Raises FileNotFoundError when the shared clips are absent."""
-    from handmotion.fit import config_to_dict, preset
+    from handmotion.fit import preset
+    from handmotion.fit.config import config_to_dict
     from handmotion.hand import load_hand_model, mirror_hand_model
     from handmotion.prior import load_prior
     from handmotion.runtime import shared_data_root
