@@ -80,7 +80,9 @@ def detect_split(folder: Path, names: list[str], cache: Path, model) -> list[dic
             tmp_path.write_bytes(pickle.dumps({"name": name, "obs": obs, "gt": gt[frames], "occluded": occluded[frames]}))
             tmp_path.replace(path)
         out.append(pickle.loads(path.read_bytes()))
-        print(f"{name}: {out[-1]['obs'].num_frames} frames, fitted as {out[-1]['obs'].side}", flush=True)
+        vote = out[-1]["obs"].meta["side_decision"]
+        print(f"{name}: {out[-1]['obs'].num_frames} frames, fitted as {out[-1]['obs'].side} (label vote "
+              f"{vote['label_vote']:+.2f}, chirality vote {vote['geometry_vote'] or 0.0:+.2f})", flush=True)
     return out
 
 

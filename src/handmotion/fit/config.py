@@ -13,7 +13,7 @@ lambda_tr=1, lambda_os=1, lambda_beta=10, lambda_2D=0.05, lambda_MP=300 (no
 translation smoothness listed for stage 2, so 0). Iterations, lr 0.05, the
 StepLR(200, 0.7) schedule and gradient clipping at 5 are the authors' code's.
 
-``default``: the paper's terms with six changes measured on held-out generated
+``default``: the paper's terms with seven changes measured on held-out generated
 sequences with 30% of frames missing (docs/fitting.md): the orientation data
 weight is 10 in both stages (paper: 3 and 2), stage 2 keeps the translation
 smoothness of stage 1 (lambda_ts=5; without it the per-frame translation jitters
@@ -26,8 +26,9 @@ landmarks) in the objective, a robust centroid-relative term (``DEFAULT_LANDMARK
 without it, on real motion with exact evidence, the 2D term alone pulls the fit away from
 its near-perfect start (the hand model's keypoints differ from a tracker's by a few mm, and
 2D says nothing about depth); and (issue 12) both stages penalise the translation's
-acceleration (``DEFAULT_TRANSL_ACCEL_WEIGHT``; not in the paper), which stops the per-frame
-translation jittering. Iterations 100 + 150: as accurate as 150 + 250 and 400 + 400 on the
+acceleration (``DEFAULT_TRANSL_ACCEL_WEIGHT``; not in the paper) and halve the learning
+rate every 50 iterations (``DEFAULT_LR_STEP``), which stop the per-frame translation
+jittering. Iterations 100 + 150: as accurate as 150 + 250 and 400 + 400 on the
 measured sequences, and inside the 10 s budget for 300 frames (docs/fitting.md).
 
 ``fast``: ``default`` with 60 + 100 iterations.
@@ -161,17 +162,25 @@ DEFAULT_LANDMARKS3D_WEIGHT = 3e5
 #: acceleration term leaves motion at constant velocity free and carries a hand
 #: through an occlusion at its speed.
 DEFAULT_TRANSL_ACCEL_WEIGHT = 0.3
+#: Learning-rate schedule of ``default`` and ``fast`` (StepLR: halved every 50 iterations;
+#: the authors' 0.7 every 200 never decays within 100 + 150 iterations). With Adam at a
+#: constant 0.05 the per-frame translation keeps moving by millimetres from one iteration to
+#: the next, which the fit returns as jitter; chosen with the acceleration term on the video
+#: protocol's tuning clips (``python benchmarks/video_tuning.py``).
+DEFAULT_LR_STEP = 50
+DEFAULT_LR_GAMMA = 0.5
 
 
 def default_stages(iterations: tuple[int, int] = DEFAULT_ITERATIONS) -> tuple[StageConfig, StageConfig]:
     """The ``default`` preset's stages: the paper's, with the measured changes of the
     module docstring."""
     s1, s2 = paper_stages(iterations)
-    s1 = dataclasses.replace(s1, weights=dataclasses.replace(s1.weights, orient=10.0,
-                                                              transl_accel=DEFAULT_TRANSL_ACCEL_WEIGHT))
-    s2 = dataclasses.replace(s2, weights=dataclasses.replace(s2.weights, orient=10.0, transl_smooth=5.0, prior=3.0,
-                                                              transl_accel=DEFAULT_TRANSL_ACCEL_WEIGHT,
-                                                              landmarks3d=DEFAULT_LANDMARKS3D_WEIGHT))
+    s1 = dataclasses.replace(s1, lr_step=DEFAULT_LR_STEP, lr_gamma=DEFAULT_LR_GAMMA,
+                             weights=dataclasses.replace(s1.weights, orient=10.0, transl_accel=DEFAULT_TRANSL_ACCEL_WEIGHT))
+    s2 = dataclasses.replace(s2, lr_step=DEFAULT_LR_STEP, lr_gamma=DEFAULT_LR_GAMMA,
+                             weights=dataclasses.replace(s2.weights, orient=10.0, transl_smooth=5.0, prior=3.0,
+                                                         transl_accel=DEFAULT_TRANSL_ACCEL_WEIGHT,
+                                                         landmarks3d=DEFAULT_LANDMARKS3D_WEIGHT))
     return s1, s2
 
 
