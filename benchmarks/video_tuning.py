@@ -28,9 +28,9 @@ def with_weights(config, **weights):
 
 
 def variants() -> dict[str, object]:
-    base = preset("default")  # translation acceleration 0.3, learning rate halved every 50 iterations
+    base = preset("default")  # translation acceleration 0.1, learning rate halved every 50 iterations
     out = {"translation acceleration 0 (velocity term only, the paper's)": with_weights(base, transl_accel=0.0)}
-    for w in (0.3, 1.0, 3.0, 10.0):
+    for w in (0.3, 1.0, 3.0, 10.0):  # the shipped 0.1 is the base
         out[f"translation acceleration {w:g}"] = with_weights(base, transl_accel=w)
     out["acceleration 0, velocity weight 500 (100x)"] = with_weights(base, transl_accel=0.0, transl_smooth=500.0)
     out["learning rate 0.7x every 200 iterations (the authors'; constant within 100 + 150)"] = with_schedule(
@@ -38,6 +38,7 @@ def variants() -> dict[str, object]:
     out["learning rate 0.7x every 200, acceleration 0 (main before issue 12's video work)"] = with_schedule(
         with_weights(base, transl_accel=0.0), lr_step=200, lr_gamma=0.7)
     out["learning rate halved every 25 iterations"] = with_schedule(base, lr_step=25, lr_gamma=0.5)
+    out["shipped default (acceleration 0.1, learning rate halved every 50 iterations)"] = base
     return out
 
 

@@ -80,9 +80,9 @@ def test_translation_acceleration_term_removes_jitter_not_motion(sim, model):
     fitted = {name: fit(sim.observations, config=cfg, model=model).motion.transl.to(torch.float64)
               for name, cfg in (("on", on), ("off", off))}
     ratio = second_difference_rms(fitted["on"]) / second_difference_rms(fitted["off"])
-    assert ratio < 0.6, ratio  # 0.25 measured
+    assert ratio < 0.6, ratio  # 0.32 measured
     err = {k: float((v - truth).norm(dim=-1).mean()) for k, v in fitted.items()}
-    assert err["on"] < 0.9 * err["off"], err  # 28 mm against 45 measured
+    assert err["on"] < 0.9 * err["off"], err  # 33 mm against 45 measured
 
 
 def test_stage1_improves_smoothness_and_keeps_pose(sim, model):

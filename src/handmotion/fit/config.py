@@ -160,8 +160,10 @@ DEFAULT_LANDMARKS3D_WEIGHT = 3e5
 #: translation jittering (the fitted wrist moved up to 30 px between frames where the
 #: detected one moved 3), and made strong enough it holds back fast hands; an
 #: acceleration term leaves motion at constant velocity free and carries a hand
-#: through an occlusion at its speed.
-DEFAULT_TRANSL_ACCEL_WEIGHT = 0.3
+#: through an occlusion at its speed. 0.1, not the tuning clips' marginally better 0.3:
+#: with 2D keypoints alone (no 3D landmarks) the heavier weight holds back a hand that
+#: changes speed and the pose pays (docs/fitting.md).
+DEFAULT_TRANSL_ACCEL_WEIGHT = 0.1
 #: Learning-rate schedule of ``default`` and ``fast`` (StepLR: halved every 50 iterations;
 #: the authors' 0.7 every 200 never decays within 100 + 150 iterations). With Adam at a
 #: constant 0.05 the per-frame translation keeps moving by millimetres from one iteration to
