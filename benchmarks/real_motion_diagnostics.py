@@ -17,7 +17,9 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import math
+import sys
 import time
+from pathlib import Path
 
 import torch
 
@@ -28,16 +30,10 @@ from handmotion.hand import load_hand_model
 from handmotion.motion.datasets.trajectories import LEAP_VALIDATION_RECORDINGS
 from handmotion.runtime import shared_data_root
 
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from fit_variants import pick, replace_stage  # noqa: E402
+
 TUNING = ("grab__right_12", "gun__right_1")
-
-
-def replace_stage(config, name: str, iterations: int | None = None, **weights):
-    """``config`` with the stage called ``name`` given other iterations and/or weights."""
-    stages = tuple(
-        dataclasses.replace(s, iterations=s.iterations if iterations is None else iterations,
-                            weights=dataclasses.replace(s.weights, **weights)) if s.name == name else s
-        for s in config.stages)
-    return dataclasses.replace(config, stages=stages)
 
 
 def variants(method: str) -> dict[str, object]:
@@ -91,9 +87,7 @@ def main() -> None:
         t0 = time.perf_counter()
         show(row, rm.evaluate_rows(seqs, [row], model)[row]["metrics"], time.perf_counter() - t0)
     for method in args.methods:
-        for name, config in variants(method).items():
-            if args.variants is not None and not any(v in name for v in args.variants):
-                continue
+        for name, config in pick(variants(method), args.variants).items():
             t0 = time.perf_counter()
             preds = []
             for s in seqs:

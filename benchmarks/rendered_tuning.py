@@ -21,7 +21,7 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import pickle
-import tempfile
+import sys
 import time
 from pathlib import Path
 
@@ -30,54 +30,43 @@ import torch
 from handmotion.constants import EVAL_SEED_BASE
 from handmotion.evaluate.rows import pooled_joint_metrics
 from handmotion.fit import fit, preset
-from handmotion.hand import load_hand_model, mirror_hand_model
+from handmotion.hand import load_hand_model
 from handmotion.motion.datasets.trajectories import LEAP_VALIDATION_RECORDINGS
-from handmotion.pipeline import run
 from handmotion.prior import load_prior
-from handmotion.rendered import FULL, _render
+from handmotion.rendered import FULL, evaluate_recording, fitted_joints
 from handmotion.runtime import shared_data_root
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from fit_variants import pick, replace_stage  # noqa: E402
 
 #: Seed offset of the tuning renders (the report split's is 700).
 SEED_OFFSET = 800
-
-
-def replace_stage2(config, **weights):
-    """``config`` with stage 2's loss weights replaced."""
-    stages = tuple(dataclasses.replace(s, weights=dataclasses.replace(s.weights, **weights)) if s.name == "stage2" else s
-                   for s in config.stages)
-    return dataclasses.replace(config, stages=stages)
 
 
 def variants() -> dict[str, object]:
     base = preset("default")
     out = {"default (3D weight 3e5, 3D scale 10 mm, 2D weight 0.05)": base}
     for w in (0.0, 1e4, 3e4, 5e4, 1e5, 2e5, 1e6):
-        out[f"3D weight {w:g}"] = replace_stage2(base, landmarks3d=w)
+        out[f"3D weight {w:g}"] = replace_stage(base, "stage2", landmarks3d=w)
     out["3D scale 30 mm"] = dataclasses.replace(base, gm_sigma_m=0.03)
     for w in (0.02, 0.2):
-        out[f"2D weight {w:g}"] = replace_stage2(base, kp2d=w)
-    out["3D weight 1e5, 2D weight 0.2"] = replace_stage2(base, landmarks3d=1e5, kp2d=0.2)
+        out[f"2D weight {w:g}"] = replace_stage(base, "stage2", kp2d=w)
+    out["3D weight 1e5, 2D weight 0.2"] = replace_stage(base, "stage2", landmarks3d=1e5, kp2d=0.2)
     return out
 
 
 def detect_split(folder: Path, names: list[str], cache: Path, model) -> list[dict]:
-    """Render + ``pipeline.run`` each recording once (cached): the longest fitted track."""
+    """Render + ``pipeline.run`` each recording once (``rendered.evaluate_recording``,
+    cached): the longest fitted track's Observations, ground truth and occluded mask."""
     cache.mkdir(parents=True, exist_ok=True)
     out = []
     for k, name in enumerate(names):
         path = cache / f"{name}.pkl"
         if not path.is_file():
-            seed = EVAL_SEED_BASE + SEED_OFFSET + k
-            with tempfile.TemporaryDirectory() as tmp:
-                video = Path(tmp) / f"{name}.mp4"
-                gt, occluded, K = _render(name, folder, model, seed, FULL, video)
-                result = run(video, Path(tmp) / "out", progress=False, intrinsics=K, max_hands=1, fast=FULL.fast,
-                             tta=FULL.tta, seed=seed)
-            obs, _ = max(result.fits, key=lambda pair: pair[0].num_frames)
-            first = int(obs.meta.get("first_frame", 0))
-            frames = slice(first, first + obs.num_frames)
+            rec = evaluate_recording(name, folder, model, EVAL_SEED_BASE + SEED_OFFSET + k, FULL)
             tmp_path = path.with_suffix(".tmp")
-            tmp_path.write_bytes(pickle.dumps({"name": name, "obs": obs, "gt": gt[frames], "occluded": occluded[frames]}))
+            tmp_path.write_bytes(pickle.dumps({"name": name, "obs": rec["observations"], "gt": rec["gt"],
+                                               "occluded": rec["masks"]["occluded"]}))
             tmp_path.replace(path)
         out.append(pickle.loads(path.read_bytes()))
         vote = out[-1]["obs"].meta["side_decision"]
@@ -90,11 +79,9 @@ def score(recs: list[dict], config, model, prior) -> dict[str, float]:
     preds, inits, gts, detected, occluded, right = [], [], [], [], [], []
     for r in recs:
         res = fit(r["obs"], prior=prior, config=config, model=model)
-        side_model = model if res.motion.side == "right" else mirror_hand_model(model)
-        init = res.init.motion if res.motion.side == "right" else res.init.motion.mirrored()
-        with torch.no_grad():
-            preds.append(res.motion.joints(side_model).double())
-            inits.append(init.joints(side_model).double())
+        joints = fitted_joints(res, model)
+        preds.append(joints["fit"])
+        inits.append(joints["init"])
         gts.append(r["gt"])
         detected.append(res.init.present.clone())
         occluded.append(r["occluded"])
@@ -125,9 +112,7 @@ def main() -> None:
     print(f"\ntuning split: {len(recs)} recordings, {n_right} fitted as right hands (the rendered side)\n")
     print("| variant | fit, right tracks | occluded, right | per-frame, right | fit, all tracks | occluded, all | "
           "per-frame, all | s |\n| --- | ---: | ---: | ---: | ---: | ---: | ---: | ---: |")
-    for name, config in variants().items():
-        if args.variants is not None and not any(v in name for v in args.variants):
-            continue
+    for name, config in pick(variants(), args.variants).items():
         t0 = time.perf_counter()
         m = score(recs, config, model, prior)
         print(f"| {name} | {m['fit right']:.2f} | {m['occluded right']:.2f} | {m['per-frame right']:.2f} | "

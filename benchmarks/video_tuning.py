@@ -14,37 +14,30 @@ first run each variant costs only the fits.
 from __future__ import annotations
 
 import argparse
-import dataclasses
+import sys
 import time
+from pathlib import Path
 
 from handmotion.evaluate.video_protocol import REPORT_CLIPS, TUNE_CLIPS, VideoSettings, run_video_protocol
 from handmotion.fit import preset
 
-
-def with_weights(config, **weights):
-    """``config`` with these loss weights in every stage."""
-    return dataclasses.replace(config, stages=tuple(
-        dataclasses.replace(s, weights=dataclasses.replace(s.weights, **weights)) for s in config.stages))
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from fit_variants import pick, replace_schedule, replace_stage  # noqa: E402
 
 
 def variants() -> dict[str, object]:
     base = preset("default")  # translation acceleration 0.1, learning rate halved every 50 iterations
-    out = {"translation acceleration 0 (velocity term only, the paper's)": with_weights(base, transl_accel=0.0)}
+    out = {"translation acceleration 0 (velocity term only, the paper's)": replace_stage(base, None, transl_accel=0.0)}
     for w in (0.3, 1.0, 3.0, 10.0):  # the shipped 0.1 is the base
-        out[f"translation acceleration {w:g}"] = with_weights(base, transl_accel=w)
-    out["acceleration 0, velocity weight 500 (100x)"] = with_weights(base, transl_accel=0.0, transl_smooth=500.0)
-    out["learning rate 0.7x every 200 iterations (the authors'; constant within 100 + 150)"] = with_schedule(
+        out[f"translation acceleration {w:g}"] = replace_stage(base, None, transl_accel=w)
+    out["acceleration 0, velocity weight 500 (100x)"] = replace_stage(base, None, transl_accel=0.0, transl_smooth=500.0)
+    out["learning rate 0.7x every 200 iterations (the authors'; constant within 100 + 150)"] = replace_schedule(
         base, lr_step=200, lr_gamma=0.7)
-    out["learning rate 0.7x every 200, acceleration 0 (main before issue 12's video work)"] = with_schedule(
-        with_weights(base, transl_accel=0.0), lr_step=200, lr_gamma=0.7)
-    out["learning rate halved every 25 iterations"] = with_schedule(base, lr_step=25, lr_gamma=0.5)
+    out["learning rate 0.7x every 200, acceleration 0 (main before issue 12's video work)"] = replace_schedule(
+        replace_stage(base, None, transl_accel=0.0), lr_step=200, lr_gamma=0.7)
+    out["learning rate halved every 25 iterations"] = replace_schedule(base, lr_step=25, lr_gamma=0.5)
     out["shipped default (acceleration 0.1, learning rate halved every 50 iterations)"] = base
     return out
-
-
-def with_schedule(config, **schedule):
-    """``config`` with this learning-rate schedule (StageConfig fields) in every stage."""
-    return dataclasses.replace(config, stages=tuple(dataclasses.replace(s, **schedule) for s in config.stages))
 
 
 def main() -> None:
@@ -56,9 +49,7 @@ def main() -> None:
     clips = TUNE_CLIPS + (REPORT_CLIPS if args.report else ())
     print("| variant | clips | covered: fit / interp. (ratio) | open: mean / median | jumps above ref. (largest excess) | "
           "phantom | double | flexion r | s |\n| --- | --- | --- | --- | --- | ---: | ---: | ---: | ---: |")
-    for name, config in variants().items():
-        if args.variants is not None and not any(v in name for v in args.variants):
-            continue
+    for name, config in pick(variants(), args.variants).items():
         t0 = time.perf_counter()
         report = run_video_protocol(VideoSettings(clips=clips), cache_dir=args.cache, config=config)
         for split, s in report["summaries"].items():

@@ -100,10 +100,23 @@ def _frame_masks(present: torch.Tensor, occluded: torch.Tensor) -> dict[str, tor
             "occluded-detected": occluded & present}
 
 
+def fitted_joints(fitted, model) -> dict[str, torch.Tensor]:
+    """(T, 21, 3) joints (metres, camera frame, float64) of a FitResult's fit ("fit") and
+    of its initialisation ("init"), posed by the side's model: a right hand the detector
+    called left is fitted as a left hand and scored as such (an honest miss). ``model``
+    is the right-hand model."""
+    right = fitted.motion.side == "right"
+    side_model = model if right else mirror_hand_model(model)
+    with torch.no_grad():
+        return {"fit": fitted.motion.joints(side_model).double(),
+                "init": (fitted.init.motion if right else fitted.init.motion.mirrored()).joints(side_model).double()}
+
+
 def evaluate_recording(name: str, folder: Path, model, seed: int, settings: RenderedSettings,
                        progress: bool = False) -> dict[str, Any]:
     """Render, run the product and collect one recording's joints and masks (module
-    docstring). Returns the per-frame predictions, ground truth and masks plus info."""
+    docstring). Returns the fitted track's Observations, the per-frame predictions
+    ((T, 21, 3) metres, "fit" and "init"), ground truth (T, 21, 3), masks (T,) and info."""
     with tempfile.TemporaryDirectory() as tmp:
         video = Path(tmp) / f"{name}.mp4"
         gt, occluded, K = _render(name, folder, model, seed, settings, video)
@@ -114,14 +127,9 @@ def evaluate_recording(name: str, folder: Path, model, seed: int, settings: Rend
     obs, fitted = max(result.fits, key=lambda pair: pair[0].num_frames)
     first = int(obs.meta.get("first_frame", 0))
     frames = slice(first, first + obs.num_frames)
-    # a right hand the detector called left is fitted as a left hand: scored as such (an honest miss)
-    side_model = model if fitted.motion.side == "right" else mirror_hand_model(model)
-    with torch.no_grad():
-        pred = {"fit": fitted.motion.joints(side_model).double(),
-                "init": (fitted.init.motion if fitted.motion.side == "right" else fitted.init.motion.mirrored())
-                .joints(side_model).double()}
+    pred = fitted_joints(fitted, model)
     masks = _frame_masks(fitted.init.present.clone(), occluded[frames])
-    return {"name": name, "pred": pred, "gt": gt[frames], "masks": masks,
+    return {"name": name, "observations": obs, "pred": pred, "gt": gt[frames], "masks": masks,
             "info": {"recording": name, "seed": seed, "frames": int(obs.num_frames), "first_frame": first,
                      "video_frames": int(gt.shape[0]), "tracks": len(result.fits), "fitted_side": obs.side,
                      "detected_fraction": float(obs.detected_fraction), "occluded_frames": int(occluded[frames].sum()),
@@ -159,8 +167,8 @@ def run_rendered(settings: RenderedSettings = FULL, out_dir: str | Path | None =
             for k, n in enumerate(names)]
     for r in recs:  # per recording: where the pooled numbers come from
         for key, estimate, frames in (("per_frame_pa_mpjpe", "init", "detected"), ("fitted_pa_mpjpe", "fit", "all")):
-            value = pooled_joint_metrics([r["pred"][estimate]], [r["gt"]], [r["masks"][frames]])["PA-MPJPE"]
-            r["info"][key] = float(value) if np.isfinite(value) else None
+            r["info"][key] = _finite_or_none(pooled_joint_metrics([r["pred"][estimate]], [r["gt"]],
+                                                                  [r["masks"][frames]]))["PA-MPJPE"]
     rows = {}
     for label, estimate, frames in ROWS:
         rows[label] = _finite_or_none(pooled_joint_metrics([r["pred"][estimate] for r in recs], [r["gt"] for r in recs],

@@ -157,8 +157,9 @@ DEFAULT_LANDMARKS3D_WEIGHT = 3e5
 #: ``fast`` (issue 12, chosen on the video protocol's tuning clips:
 #: ``python benchmarks/video_tuning.py``, table in docs/benchmarks.md). The paper's
 #: velocity term (lambda_ts) is far too weak against the 2D term to stop the per-frame
-#: translation jittering (the fitted wrist moved up to 30 px between frames where the
-#: detected one moved 3), and made strong enough it holds back fast hands; an
+#: translation jittering (the video protocol's human_hand_video: the fitted wrist's largest
+#: frame-to-frame move 0.089 hand sizes against the detections' 0.048), and made strong
+#: enough it holds back fast hands; an
 #: acceleration term leaves motion at constant velocity free and carries a hand
 #: through an occlusion at its speed. 0.1, not the tuning clips' marginally better 0.3:
 #: with 2D keypoints alone (no 3D landmarks) the heavier weight holds back a hand that

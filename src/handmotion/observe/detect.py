@@ -98,7 +98,7 @@ def resolve_intrinsics(intrinsics: Intrinsics, width: int, height: int) -> tuple
 
 
 def _check_options(max_hands: int, tta_views: int, tta_gamma_px: float, model_complexity: int,
-                   search_interval: int) -> None:
+                   search_interval: int, workers: int | None) -> None:
     if max_hands < 1:
         raise ValueError(f"max_hands must be at least 1, got {max_hands}")
     if tta_views < 2:
@@ -109,6 +109,8 @@ def _check_options(max_hands: int, tta_views: int, tta_gamma_px: float, model_co
         raise ValueError(f"model_complexity must be 0 or 1, got {model_complexity}")
     if search_interval < 1:
         raise ValueError(f"search_interval must be at least 1, got {search_interval}")
+    if workers is not None and workers < 1:
+        raise ValueError(f"workers must be at least 1, got {workers}")
 
 
 def track_observations(
@@ -230,7 +232,7 @@ def detect(
         FileNotFoundError: missing input. ValueError: unreadable input, bad options, or
         no hands detected. FileExistsError: non-empty ``out_dir`` without ``overwrite``.
     """
-    _check_options(max_hands, tta_views, tta_gamma_px, model_complexity, search_interval)
+    _check_options(max_hands, tta_views, tta_gamma_px, model_complexity, search_interval, workers)
     if max_frames is not None and max_frames < 2:
         raise ValueError(f"max_frames must be at least 2, got {max_frames}")
     source = Path(video)
@@ -238,8 +240,6 @@ def detect(
         check_output_dir(out_dir, overwrite)  # refuse before minutes of detection
     info = probe_video(source, fps)
     K, k_source = resolve_intrinsics(intrinsics, info.width, info.height)
-    if workers is not None and workers < 1:
-        raise ValueError(f"workers must be at least 1, got {workers}")
     tracker_options = dict(max_num_hands=max_hands, model_complexity=model_complexity,
                            min_detection_confidence=min_detection_confidence, search_interval=search_interval)
     started = time.perf_counter()

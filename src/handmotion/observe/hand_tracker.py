@@ -29,15 +29,18 @@ import numpy as np
 from handmotion.observe.detection import HandDetection
 from handmotion.observe.landmark_model import HandRoi, LandmarkModel, roi_from_keypoints
 from handmotion.observe.mediapipe_detector import MediaPipeHandDetector
-from handmotion.observe.tracking import keypoint_distance
+from handmotion.observe.tracking import DUPLICATE_DISTANCE, keypoint_distance
 
 #: Names what this tracker computes; caches of its detections key on it (change it when
 #: the detections it gives change).
 TRACKER_ID = "landmark-network-tracker-1"
 #: Frames between palm-detector searches while fewer than the maximum of hands are tracked.
 DEFAULT_SEARCH_INTERVAL = 5
-#: Two detections closer than this (mean keypoint distance / hand size) are one hand.
-DUPLICATE_DISTANCE = 0.25
+
+
+def _is_new(det: HandDetection, kept: list[HandDetection]) -> bool:
+    """``det`` is not one of the hands already in ``kept`` (``DUPLICATE_DISTANCE``)."""
+    return all(keypoint_distance(det, other) >= DUPLICATE_DISTANCE for other in kept)
 
 
 def detection_from_landmarks(keypoints_px: np.ndarray, right_prob: float, world_m: np.ndarray) -> HandDetection:
@@ -93,15 +96,14 @@ class HandTracker:
                     lost = True
                     continue
                 det = detection_from_landmarks(out.keypoints_px[i], float(out.right_prob[i]), out.world_m[i])
-                if all(keypoint_distance(det, other) >= DUPLICATE_DISTANCE for other in tracked):
+                if _is_new(det, tracked):
                     tracked.append(det)
         self._since_search += 1
         if len(tracked) < self.max_num_hands and (not tracked or lost or self._since_search >= self.search_interval):
             self.n_searches += 1
             self._since_search = 0
             for det in self._search(image_rgb):
-                if len(tracked) < self.max_num_hands and all(
-                        keypoint_distance(det, other) >= DUPLICATE_DISTANCE for other in tracked):
+                if len(tracked) < self.max_num_hands and _is_new(det, tracked):
                     tracked.append(det)
         self._rois = [roi_from_keypoints(d.keypoints2d_px) for d in tracked]
         return tracked

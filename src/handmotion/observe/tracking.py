@@ -112,8 +112,12 @@ def keypoint_distance(a: HandDetection, b: HandDetection) -> float:
     return float(d / max(a.scale_px, b.scale_px, MIN_HAND_SCALE_PX))
 
 
+#: Two detections of one image closer than this (mean keypoint distance / hand size) are one hand.
+DUPLICATE_DISTANCE = 0.25
+
+
 def suppress_duplicates(
-    detections: Sequence[HandDetection], max_distance: float = 0.25
+    detections: Sequence[HandDetection], max_distance: float = DUPLICATE_DISTANCE
 ) -> tuple[list[HandDetection], int]:
     """Drop detections that duplicate a higher-scored one in the same image: mean
     keypoint distance below ``max_distance`` hand sizes. Returns (kept, number dropped);

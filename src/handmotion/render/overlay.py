@@ -194,11 +194,12 @@ def write_overlay_video(
     elif fps is None:
         raise ValueError("fps is required when video is an iterable of frames; pass the source video's frame rate")
     meshes = [_TrackMeshes(t) for t in tracks]
+    scale = render_scale  # None: from the first frame's size (one video, one size)
     with Mp4Writer(out_path, fps, preset=OVERLAY_PRESET) as writer:
         for index, frame in enumerate(tqdm(_frames(video, fps), total=total, desc="overlay", unit="frame",
                                            disable=not progress, leave=False)):
             drawn = [(v, m.faces, c) for m, c in zip(meshes, colors) if (v := m.vertices(index)) is not None]
-            scale = render_scale_for(frame.shape[1], frame.shape[0]) if render_scale is None else render_scale
+            scale = render_scale_for(frame.shape[1], frame.shape[0]) if scale is None else scale
             image = render_overlay(frame, drawn, K, alpha, render_scale=scale)
             if side_by_side:
                 image = np.concatenate([_keypoint_panel(frame, index, observations, panel_colors), image], axis=1)

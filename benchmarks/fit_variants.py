@@ -1,0 +1,31 @@
+"""Building fit-config variants for the tuning scripts (real_motion_diagnostics.py,
+rendered_tuning.py, video_tuning.py): one stage's or every stage's loss weights,
+iterations or learning-rate schedule replaced, and the ``--variants`` name filter."""
+
+from __future__ import annotations
+
+import dataclasses
+from typing import Sequence, TypeVar
+
+T = TypeVar("T")
+
+
+def replace_stage(config, name: str | None = None, iterations: int | None = None, **weights):
+    """``config`` with the stage called ``name`` (None: every stage) given other
+    ``iterations`` and/or loss ``weights`` (LossWeights fields)."""
+    stages = tuple(
+        dataclasses.replace(s, iterations=s.iterations if iterations is None else iterations,
+                            weights=dataclasses.replace(s.weights, **weights)) if name in (None, s.name) else s
+        for s in config.stages)
+    return dataclasses.replace(config, stages=stages)
+
+
+def replace_schedule(config, **schedule):
+    """``config`` with these learning-rate schedule fields (StageConfig's ``lr``,
+    ``lr_step``, ``lr_gamma``) in every stage."""
+    return dataclasses.replace(config, stages=tuple(dataclasses.replace(s, **schedule) for s in config.stages))
+
+
+def pick(variants: dict[str, T], patterns: Sequence[str] | None) -> dict[str, T]:
+    """The variants whose name contains one of ``patterns`` (None: all of them)."""
+    return {k: v for k, v in variants.items() if patterns is None or any(p in k for p in patterns)}
