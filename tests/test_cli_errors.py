@@ -156,6 +156,12 @@ CASES = [
     Case("data prepare: damaged AMASS file",
          lambda d: ["data", "prepare", "-o", str(d / "clips.npz"), "--amass", str(_damaged_amass(d / "amass")), "--synth", "0"],
          "amass.npz is damaged"),
+    Case("data prepare: trajectory speeds not numbers",
+         lambda d: ["data", "prepare", "-o", str(d / "clips.npz"), "--synth", "2", "--trajectory-speeds", "slow,1"],
+         "--trajectory-speeds must be comma-separated numbers"),
+    Case("data prepare: a trajectory speed of zero",
+         lambda d: ["data", "prepare", "-o", str(d / "clips.npz"), "--synth", "2", "--trajectory-speeds", "0,1"],
+         "trajectory_speeds must be distinct positive numbers"),
     Case("prior train: not a clip set",
          lambda d: ["prior", "train", "--data", str(_write(d / "c.npz", "x")), "-o", "{out}"], "not a readable"),
 ]

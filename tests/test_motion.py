@@ -61,6 +61,20 @@ def test_resample_keeps_constant_speed_rotation_exact():
     torch.testing.assert_close(r.hand_pose[::2], m.hand_pose, atol=1e-9, rtol=0)
 
 
+def test_retimed_plays_the_motion_at_another_speed_at_the_same_fps():
+    m = make_motion(T=31, fps=30.0)  # orient rotates 0.02 rad per frame about z
+    slow = m.retimed(0.5)
+    assert len(slow) == 61 and slow.fps == 30.0 and slow.duration == pytest.approx(2 * m.duration)
+    torch.testing.assert_close(slow.global_orient[:, 2], 0.01 * torch.arange(61, dtype=torch.float64), atol=1e-9, rtol=0)
+    torch.testing.assert_close(slow.hand_pose[::2], m.hand_pose, atol=1e-9, rtol=0)
+    fast = m.retimed(2.0)
+    assert len(fast) == 16 and fast.fps == 30.0
+    torch.testing.assert_close(fast.hand_pose, m.hand_pose[::2], atol=1e-9, rtol=0)
+    torch.testing.assert_close(m.retimed(1.0).hand_pose, m.hand_pose)
+    with pytest.raises(ValueError, match="speed"):
+        m.retimed(0.0)
+
+
 def test_resample_carries_valid_mask():
     m = make_motion(T=10)
     valid = torch.ones(10, dtype=torch.bool)

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import types
+from collections import Counter
 from pathlib import Path
 
 import numpy as np
@@ -118,6 +119,26 @@ def test_prepare_mix_counts_and_split_by_source(sources: dict[str, Path], fake_i
     text = format_stats(stats)
     assert f"{len(cs)} clips x 128 frames" in text
     assert any(line.split()[:4] == ["leap", "val", "2", "1"] for line in text.splitlines())
+
+
+def test_trajectory_speeds_cut_each_recording_at_every_speed_in_its_own_split(tmp_path: Path, fake_ik: None) -> None:
+    leap = tmp_path / "leap"
+    leap.mkdir()
+    write_leap(leap / "rollAndPitchWithEntry__right_11.npz", 6.0)  # validation list; 181 frames at 30 fps
+    write_leap(leap / "brian__right_3.npz", 6.0)
+    write_leap(leap / "grab__right_12.npz", 3.0)  # 91 frames: a clip only when slowed to 0.6x (151 frames)
+    write_leap(leap / "gun__right_1.npz", 1.2)  # 37 frames: no clip at any of these speeds
+    cs = prepare_clipset(tmp_path / "c.npz", trajectories_dir=leap, progress=False, trajectory_speeds=(0.6, 1.0),
+                         trajectory_clip_stride=16, hand_model=types.SimpleNamespace(side="right"))
+    per_source = Counter(cs.source)
+    # 181 frames: (181 - 128) // 16 + 1 = 4 clips as recorded; 0.6x: 301 frames, 11 clips
+    assert per_source == {"leap:rollAndPitchWithEntry__right_11": 15, "leap:brian__right_3": 15, "leap:grab__right_12": 2}
+    assert dict(zip(cs.source, cs.split)) == {"leap:rollAndPitchWithEntry__right_11": "val", "leap:brian__right_3": "train",
+                                              "leap:grab__right_12": "train"}
+    assert cs.meta["skipped_short"] == ["leap:gun__right_1"] and cs.meta["args"]["trajectory_speeds"] == [0.6, 1.0]
+    for bad in ((), (1.0, 1.0), (0.0,)):
+        with pytest.raises(ValueError, match="trajectory_speeds"):
+            prepare_clipset(tmp_path / "d.npz", trajectories_dir=leap, progress=False, trajectory_speeds=bad)
 
 
 def test_fixed_leap_list_applies_without_validation_clips(tmp_path: Path, fake_ik: None) -> None:

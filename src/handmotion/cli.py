@@ -16,7 +16,7 @@ from typing import Any, Callable, NamedTuple, Optional
 
 import typer
 
-from handmotion.constants import CLIP_LENGTH, DEMO_SEED, EVAL_SEED_BASE, TTA_VIEWS
+from handmotion.constants import CLIP_LENGTH, DEMO_SEED, EVAL_SEED_BASE, TRAJECTORY_CLIP_STRIDE, TTA_VIEWS
 from handmotion.errors import HandmotionError
 
 app = typer.Typer(add_completion=False, no_args_is_help=True, pretty_exceptions_enable=False,
@@ -255,6 +255,10 @@ def data_prepare(
     amass_subsets: str = typer.Option("GRAB,TCDHands,SAMP", help="Comma-separated AMASS sub-datasets (top-level folders)."),
     grab: Optional[Path] = typer.Option(None, help="GRAB folder of its own npz files."),
     trajectories: Optional[Path] = typer.Option(None, help="Folder of 21-joint trajectory npz files."),
+    trajectory_speeds: str = typer.Option("1", help="Comma-separated playback speeds the trajectories are cut at "
+                                          "(1 = as recorded; 0.6 = slowed down; the shipped prior: 0.6,0.8,1,1.25)."),
+    trajectory_stride: int = typer.Option(TRAJECTORY_CLIP_STRIDE, help="Frames between the starts of overlapping "
+                                          "trajectory clips (the shipped prior: 16)."),
     synth: int = typer.Option(0, help=f"Number of generated {CLIP_LENGTH}-frame clips to add."),
     synth_seed: int = typer.Option(0, help=f"First seed of the generated clips (training seeds are < {EVAL_SEED_BASE})."),
     val_fraction: float = typer.Option(0.1, help="Fraction of source sequences held out for validation."),
@@ -266,11 +270,15 @@ def data_prepare(
     from handmotion.io import check_output_file
     from handmotion.motion.prepare import clipset_stats, format_stats, prepare_clipset
 
+    try:
+        speeds = tuple(float(v) for v in trajectory_speeds.split(",") if v.strip())
+    except ValueError:
+        raise ValueError(f"--trajectory-speeds must be comma-separated numbers such as 0.6,1, got {trajectory_speeds!r}") from None
     check_output_file(out, overwrite)
     prepare_clipset(
         out, amass_dir=amass, amass_subsets=tuple(s for s in amass_subsets.split(",") if s), grab_dir=grab,
         trajectories_dir=trajectories, n_synth=synth, synth_seed=synth_seed, val_fraction=val_fraction, seed=seed,
-        progress=_progress(),
+        progress=_progress(), trajectory_clip_stride=trajectory_stride, trajectory_speeds=speeds,
     )
     typer.echo(format_stats(clipset_stats(out)))
 

@@ -10,6 +10,9 @@ from __future__ import annotations
 #: outputs are written at the input's own rate.
 PRIOR_FPS = 30.0
 CLIP_LENGTH = 128
+#: Prior training clips are cut from recorded joint trajectories every this many frames
+#: (overlapping: the recordings are short; motion/prepare.py).
+TRAJECTORY_CLIP_STRIDE = 32
 
 #: Hand sides, as every container and model names them.
 SIDES: tuple[str, ...] = ("right", "left")

@@ -149,6 +149,15 @@ class HandMotion:
         conf = None if self.frame_confidence is None else (1 - a) * self.frame_confidence[i0] + a * self.frame_confidence[i1]
         return self.replace(global_orient=orient, transl=transl, hand_pose=pose, valid=valid, frame_confidence=conf, fps=fps)
 
+    def retimed(self, speed: float) -> "HandMotion":
+        """The same motion played ``speed`` times as fast, at the same fps (``speed`` < 1:
+        slower, more frames; resampled as ``resample``). A retiming augmentation for
+        prior training: real motion at another tempo."""
+        speed = float(speed)
+        if not speed > 0:
+            raise ValueError(f"speed must be positive, got {speed}")
+        return self.resample(self.fps / speed).replace(fps=self.fps)
+
     # --- handedness ----------------------------------------------------------------------
     def mirrored(self) -> "HandMotion":
         """The same motion as performed by the other hand (DESIGN.md mirror pair)."""

@@ -6,9 +6,13 @@ source becomes right-hand HandMotions at 30 fps, cut into clips of 128 frames:
 
 - motion capture (AMASS, GRAB): non-overlapping clips, as the official HMP code;
 - joint trajectories: overlapping clips every ``trajectory_clip_stride`` = 32 frames,
-  because the recordings are short (the Leap tracks are 1-14 s; a clip is 4.3 s).
-  Recordings shorter than one clip are skipped (not padded) and counted in
-  ``meta['skipped_short']``; they still serve the real-motion benchmark;
+  because the recordings are short (the Leap tracks are 1-14 s; a clip is 4.3 s). Each
+  recording is cut once per playback speed in ``trajectory_speeds`` (default: 1, as
+  recorded; ``HandMotion.retimed``): real motion at other tempos, and a recording too
+  short for a clip as recorded gives clips slowed down. A recording (at a speed) shorter
+  than one clip is skipped (not padded) and counted in ``meta['skipped_short']`` when no
+  speed gives it a clip; the short ones still serve the real-motion benchmark. Every
+  speed of a recording keeps its source id, so it lands in one split;
 - generated clips: one 128-frame clip each.
 
 Train/validation split, by source sequence (no sequence in both splits):
@@ -43,7 +47,7 @@ import torch
 from tqdm.auto import tqdm
 
 from handmotion import __version__
-from handmotion.constants import CLIP_LENGTH, EVAL_SEED_BASE, PRIOR_FPS
+from handmotion.constants import CLIP_LENGTH, EVAL_SEED_BASE, PRIOR_FPS, TRAJECTORY_CLIP_STRIDE
 from handmotion.geometry.rotations import axis_angle_to_rotmat, geodesic_distance
 from handmotion.hand.joints import HAND_POSE_JOINT_NAMES
 from handmotion.hand.mano import load_hand_model
@@ -59,7 +63,7 @@ from handmotion.provenance import command_line
 logger = logging.getLogger(__name__)
 
 TRAINING_SEEDS = range(0, 10**6)
-TRAJECTORY_CLIP_STRIDE = 32
+TRAJECTORY_SPEEDS = (1.0,)
 MOCAP_KINDS = ("amass", "grab")
 ZERO_GLOBAL_MOTION_KINDS = ("amass",)  # global_orient / transl are zeros for these (datasets.amass)
 
@@ -121,20 +125,25 @@ def prepare_clipset(
     progress: bool = True,
     *,
     trajectory_clip_stride: int = TRAJECTORY_CLIP_STRIDE,
+    trajectory_speeds: Sequence[float] = TRAJECTORY_SPEEDS,
     hand_model: Any = None,
     ik_config: IKConfig | None = None,
 ) -> ClipSet:
     """Build the clip set from the given sources (module docstring), write it to
     ``out_path`` atomically and return it.
 
-    ``hand_model``: the right hand model the trajectories are fitted with (default:
-    the built-in openhand); ``ik_config``: the IK settings (default: IKConfig()).
-    Raises ValueError when no source is given or no clip results.
+    ``trajectory_speeds``: playback speeds the trajectories are cut at (positive,
+    distinct; 1 = as recorded). ``hand_model``: the right hand model the trajectories are
+    fitted with (default: the built-in openhand); ``ik_config``: the IK settings (default:
+    IKConfig()). Raises ValueError when no source is given or no clip results.
     """
     if not 0.0 <= val_fraction < 1.0:
         raise ValueError(f"val_fraction must be in [0, 1), got {val_fraction}")
     if n_synth < 0 or trajectory_clip_stride < 1:
         raise ValueError(f"n_synth must be >= 0 and trajectory_clip_stride >= 1, got {n_synth}, {trajectory_clip_stride}")
+    speeds = tuple(float(v) for v in trajectory_speeds)
+    if not speeds or not all(v > 0 for v in speeds) or len(set(speeds)) != len(speeds):
+        raise ValueError(f"trajectory_speeds must be distinct positive numbers, got {list(trajectory_speeds)}")
     if amass_dir is None and grab_dir is None and trajectories_dir is None and n_synth == 0:
         raise ValueError("no motion source: give an AMASS folder, a GRAB folder, a trajectory folder or n_synth > 0")
     out_path = Path(out_path)
@@ -155,8 +164,10 @@ def prepare_clipset(
     read_sources: set[str] = set()
     for motion in itertools.chain.from_iterable(streams):  # cut as they come: only the clips stay in memory
         read_sources.add(motion.meta["source"])
-        stride = CLIP_LENGTH if source_kind(motion.meta["source"]) in MOCAP_KINDS else trajectory_clip_stride
-        cut = [c.to(torch.float32) for c in motion.clips(CLIP_LENGTH, stride)]
+        if source_kind(motion.meta["source"]) in MOCAP_KINDS:
+            cut = [c.to(torch.float32) for c in motion.clips(CLIP_LENGTH)]
+        else:
+            cut = [c.to(torch.float32) for v in speeds for c in motion.retimed(v).clips(CLIP_LENGTH, trajectory_clip_stride)]
         if not cut:
             skipped_short.append(motion.meta["source"])
         clips += cut
@@ -177,7 +188,7 @@ def prepare_clipset(
             "trajectories_dir": None if trajectories_dir is None else str(trajectories_dir),
             "n_synth": int(n_synth), "synth_seed": int(synth_seed), "val_fraction": float(val_fraction),
             "seed": int(seed), "trajectory_clip_stride": int(trajectory_clip_stride),
-            "ik_config": dataclasses.asdict(ik_config) if ik_config is not None else None,
+            "trajectory_speeds": list(speeds), "ik_config": dataclasses.asdict(ik_config) if ik_config is not None else None,
         },
         "package_version": __version__,
         "clip_length": CLIP_LENGTH, "fps": PRIOR_FPS,
