@@ -234,6 +234,19 @@ def test_gap_not_bridged_across_another_track_of_the_hand() -> None:
     assert all(d.centroid_px[1] < 300 for f, d in zip(right.frame_indices, right.detections) if f >= 24)
 
 
+def test_fast_run_across_a_gap_is_no_outlier() -> None:
+    """A hand seen low on frame 0, then rising fast: frames 5-8 and 10-20 on a smooth path.
+    The straight line from frame 0 to frame 10 passes more than a hand size from frames
+    5-8, but frame 8 sits within a hand size of frame 10: no excursion away and back, so
+    nothing is rejected (the shared clip night lost four correct frames this way)."""
+    path = {0: (100.0, 500.0), **{5 + k: (300.0 + 10 * k, 200.0 - 5 * k) for k in range(4)},
+            **{10 + k: (380.0 + 10 * k, 240.0 + 5 * k) for k in range(11)}}
+    frames = [[detection_at(path[f], "right", 0.9, seed=1)] if f in path else [] for f in range(21)]
+    tracks = link_tracks(frames, np.arange(21) / FPS)
+    assert [t.frame_indices for t in tracks] == [tuple(sorted(path))]
+    assert tracks[0].rejected_frames == ()
+
+
 def test_outlier_jump_rejected_and_fast_motion_kept() -> None:
     """A hand moving 0.3 hand sizes per frame (fast, kept) whose detection jumps 1.5 hand
     sizes sideways on frames 20-22 and back (rejected: those frames become a gap)."""

@@ -244,7 +244,10 @@ def reject_outliers(
     """Positions (into ``detections``) of outlier runs: at most ``max_frames`` consecutive
     detections of a track that all sit more than ``jump`` hand sizes (centroid) away from
     the straight line, in time, between the detections just before and just after the
-    run. Shorter runs are found first; each detection is rejected at most once."""
+    run, and as far from both of those detections themselves: an excursion away and back.
+    A run that stays near one of its neighbours is the hand moving fast across a gap
+    (the line between sparse neighbours can pass far from it), not an outlier. Shorter
+    runs are found first; each detection is rejected at most once."""
     n = len(detections)
     centroids = np.array([d.centroid_px for d in detections]).reshape(n, 2)
     scales = np.array([max(d.scale_px, MIN_HAND_SCALE_PX) for d in detections])
@@ -259,7 +262,8 @@ def reject_outliers(
             w = (t[list(run)] - t[pre]) / (t[post] - t[pre])
             line = centroids[pre] + w[:, None] * (centroids[post] - centroids[pre])
             size = max(scales[pre], scales[post])
-            if (np.linalg.norm(centroids[list(run)] - line, axis=-1) > jump * size).all():
+            off = np.stack([np.linalg.norm(centroids[list(run)] - c, axis=-1) for c in (line, centroids[pre], centroids[post])])
+            if (off > jump * size).all():
                 rejected.update(run)
     return sorted(rejected)
 
