@@ -104,6 +104,7 @@ def test_quick_video_protocol_on_a_shared_clip(shared_data, request) -> None:
     alignment within 0.06 hand sizes, covered frames within 2x interpolation (the
     target, 0.85x, is not reached), finger flexion following the detector."""
     require("mediapipe")
+    from handmotion.constants import TTA_VIEWS
     from handmotion.evaluate.video_protocol import QUICK, run_video_protocol
 
     cache = request.config.cache.mkdir("video_protocol_detections")
@@ -111,6 +112,7 @@ def test_quick_video_protocol_on_a_shared_clip(shared_data, request) -> None:
     (clip,) = report["clips"]
     assert "skipped" not in clip, clip.get("skipped")
     assert report["fit_config"]["preset"] == "fast"  # the report records the config that ran
+    assert report["settings"]["tta_views"] == TTA_VIEWS  # the fitted clip's confidence as `handmotion fit` gives it
     summary = next(iter(report["summaries"].values()))
     for key in ("covered_fit", "covered_interp", "open", "max_jump_excess", "flexion_correlation_mean"):
         assert summary[key] is not None and math.isfinite(summary[key]), key

@@ -24,6 +24,7 @@ from typing import Any, Iterator, Sequence
 
 import numpy as np
 
+from handmotion.constants import TTA_VIEWS
 from handmotion.io import load_npz, save_npz
 from handmotion.observe.detection import HandDetection
 from handmotion.observe.video import Frame, iter_frames
@@ -136,24 +137,29 @@ def _unpack(data: dict[str, Any]) -> tuple[list[list[HandDetection]], np.ndarray
 
 def cached_detections(
     path: str | os.PathLike, occluder: Occluder | None, detector_options: dict[str, Any],
-    cache_dir: str | os.PathLike | None, progress: bool = False,
+    cache_dir: str | os.PathLike | None, progress: bool = False, tta_views: int | None = None,
 ) -> tuple[list[list[HandDetection]], np.ndarray]:
-    """Per-frame detections (``hand_tracker``, duplicates suppressed, no TTA) of a clip,
-    with ``occluder`` painted on, and the (T,) frame times in seconds. Read from
-    ``cache_dir`` when it holds them for the same clip, occluder and settings; computed
-    and stored there otherwise (``cache_dir=None``: always computed, nothing stored)."""
+    """Per-frame detections (``hand_tracker``, duplicates suppressed) of a clip, with
+    ``occluder`` painted on, and the (T,) frame times in seconds. ``tta_views``: keypoint
+    confidence from that many test-time-augmented views (as ``handmotion fit`` does by
+    default); None: the detector's handedness score (the keypoints are the same either
+    way). Read from ``cache_dir`` when it holds them for the same clip, occluder and
+    settings; computed and stored there otherwise (``cache_dir=None``: always computed,
+    nothing stored)."""
     from handmotion.observe.detect import detect_frames
     from handmotion.observe.hand_tracker import TRACKER_ID
 
     key = json.dumps({"clip": str(Path(path).resolve()), "size": Path(path).stat().st_size, "tracker": TRACKER_ID,
-                      "occluder": occluder.key() if occluder else None, "detector": detector_options}, sort_keys=True)
+                      "occluder": occluder.key() if occluder else None, "detector": detector_options,
+                      **({"tta_views": int(tta_views)} if tta_views else {})}, sort_keys=True)
     file = None
     if cache_dir is not None:
         digest = hashlib.sha1(key.encode()).hexdigest()[:16]
         file = Path(cache_dir) / f"{clip_name(path)}_{'occluded' if occluder else 'clean'}_{digest}.npz"
         if file.is_file():
             return _unpack(load_npz(file)[0])
-    frames, times, _, _ = detect_frames(painted_frames(path, occluder), detector_options, tta=False, progress=progress)
+    frames, times, _, _ = detect_frames(painted_frames(path, occluder), detector_options, tta=bool(tta_views),
+                                        tta_views=tta_views or TTA_VIEWS, progress=progress)
     if file is not None:
         file.parent.mkdir(parents=True, exist_ok=True)
         save_npz(file, _pack(frames, times))

@@ -8,7 +8,9 @@ Per clip of ``VIDEO_CLIPS`` (shared data folder):
    for ``COVER_S`` seconds (shortened to leave ``COVER_MARGIN_FRAMES`` detected frames of
    the hand's span on either side, never under ``MIN_COVER_S``), centred on the middle of
    its detected frames.
-3. MediaPipe on the occluded clip, tracked the same way; every track of at least
+3. MediaPipe on the occluded clip, with keypoint confidence from ``TTA_VIEWS``
+   test-time-augmented views as ``handmotion fit`` gives it by default
+   (``VideoSettings.tta_views``), tracked the same way; every track of at least
    ``MIN_FIT_FRAMES`` frames fitted (``hm.fit``, the chosen preset, shipped prior,
    built-in hand, default intrinsics), its joints projected into the image.
 4. ``video_scores.score_clip``: covered-frame error beside interpolation, open-frame
@@ -31,7 +33,7 @@ import numpy as np
 import torch
 
 from handmotion import __version__
-from handmotion.constants import MAX_GAP_S
+from handmotion.constants import MAX_GAP_S, TTA_VIEWS
 from handmotion.evaluate.tables import Column, markdown_table, write_results
 from handmotion.evaluate.video_clips import (
     VIDEO_CLIPS,
@@ -60,10 +62,13 @@ Linker = Callable[[Sequence[Sequence[HandDetection]], np.ndarray], list[Track]]
 
 @dataclasses.dataclass(frozen=True)
 class VideoSettings:
-    """What one run of the protocol does: ``clips`` (names from ``VIDEO_CLIPS``) and the fit ``preset``."""
+    """What one run of the protocol does: ``clips`` (names from ``VIDEO_CLIPS``), the fit
+    ``preset`` and the TTA views of the occluded clip's keypoint confidence (None: the
+    detector's handedness score)."""
 
     clips: tuple[str, ...] = TUNE_CLIPS + REPORT_CLIPS
     preset: str = "default"
+    tta_views: int | None = TTA_VIEWS
 
 
 QUICK = VideoSettings(clips=("hungry",), preset="fast")
@@ -131,9 +136,10 @@ def _fit_hands(tracks: Sequence[Track], times: np.ndarray, path: Path, config, m
 
 
 def run_clip(path: Path, config, models, prior, cache_dir: str | os.PathLike | None,
-             linker: Linker = _linker, progress: bool = False) -> dict[str, Any]:
+             linker: Linker = _linker, progress: bool = False, tta_views: int | None = TTA_VIEWS) -> dict[str, Any]:
     """Every score of one clip (``video_scores.score_clip``) plus what was run. ``linker``
-    tracks the occluded clip (the reference always uses ``link_tracks``)."""
+    tracks the occluded clip (the reference always uses ``link_tracks``); ``tta_views``:
+    the occluded clip's keypoint confidence (``video_clips.cached_detections``)."""
     clean, times = cached_detections(path, None, DETECTOR_OPTIONS, cache_dir, progress)
     n = len(clean)
     ref_tracks = _linker(clean, times)
@@ -147,7 +153,7 @@ def run_clip(path: Path, config, models, prior, cache_dir: str | os.PathLike | N
         return {"clip": clip_name(path), "skipped": "no hand track long enough for a 0.5 s cover"}
     kp = refs[target].keypoints2d_px
     occluder = occluder_over(np.concatenate([kp.min(1), kp.max(1)], -1), refs[target].present, *window)
-    occluded, _ = cached_detections(path, occluder, DETECTOR_OPTIONS, cache_dir, progress)
+    occluded, _ = cached_detections(path, occluder, DETECTOR_OPTIONS, cache_dir, progress, tta_views)
     t0 = time.perf_counter()
     fits, notes = _fit_hands(linker(occluded, times), times, path, config, models, prior, n)
     boxes = {occluder.first_frame + k: b for k, b in enumerate(occluder.boxes_px)}
@@ -289,7 +295,7 @@ def run_video_protocol(
     clips = []
     for name in settings.clips:
         log.info("video protocol: %s", name)
-        clips.append(run_clip(paths[name], config, models, prior, cache_dir, linker, progress))
+        clips.append(run_clip(paths[name], config, models, prior, cache_dir, linker, progress, settings.tta_views))
     splits = {"report clips (held out)": [c for c in clips if c["clip"] in REPORT_CLIPS],
               "tuning clips": [c for c in clips if c["clip"] in TUNE_CLIPS]}
     report = {
