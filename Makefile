@@ -10,7 +10,7 @@ STAMP := $(VENV)/.installed
 # recorded in the shipped checkpoints are these, with these default paths.
 PRIOR_OUT ?= out/prior
 LEAP ?= ../shared/data/real_motion/leap
-PRIOR_DATA_CMD = handmotion data prepare -o $(PRIOR_OUT)/clips.npz --trajectories $(LEAP) --trajectory-speeds 0.6,0.8,1,1.25 --trajectory-stride 16 --synth 3000 --synth-seed 0 --val-fraction 0.1 --seed 0 --overwrite
+PRIOR_DATA_CMD = handmotion data prepare -o $(PRIOR_OUT)/clips.npz --trajectories $(LEAP) --synth 3000 --synth-seed 0 --val-fraction 0.1 --seed 0 --overwrite
 PRIOR_TRAIN_CMD = handmotion prior train --data $(PRIOR_OUT)/clips.npz -o $(PRIOR_OUT)/train --epochs 50 --batch-size 16 --latent-dim 256 --seed 0
 ASSETS := src/handmotion/assets
 
