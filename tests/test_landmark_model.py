@@ -123,6 +123,20 @@ def test_tracker_searches_only_when_needed(monkeypatch) -> None:
     assert one.n_searches == 1  # with max hands tracked, no search
 
 
+def test_tracker_merges_tracked_hands_that_converge_and_counts_them(monkeypatch) -> None:
+    a, b = upright_hand((200.0, 200.0)), upright_hand((600.0, 200.0))
+    net = FakeLandmarks([a, b])
+    monkeypatch.setattr(hand_tracker, "MediaPipeHandDetector", lambda **kw: FakeSearch([a, b]))
+    monkeypatch.setattr(hand_tracker, "LandmarkModel", lambda complexity: net)
+    tracker = hand_tracker.HandTracker(max_num_hands=2, search_interval=100)
+    image = np.zeros((480, 800, 3), np.uint8)
+    assert len(tracker(image)) == 2 and tracker.n_merged == 0
+    net.truth = [a]  # both crops now land on hand a: one hand, counted once
+    hands = tracker(image)
+    assert len(hands) == 1 and tracker.n_merged == 1
+    np.testing.assert_allclose(hands[0].keypoints2d_px, a)
+
+
 def test_tracker_searches_at_once_when_a_hand_is_lost(monkeypatch) -> None:
     a = upright_hand()
     net = FakeLandmarks([a])

@@ -1,7 +1,7 @@
 """Per-frame detection of a video in contiguous chunks, one process per chunk.
 
-``detect_chunk`` runs the per-frame stages (hand tracking, duplicate suppression, crop
-TTA confidence) on frames [start, stop) of a video; ``run_chunks`` runs several chunks
+``detect_chunk`` runs the per-frame stages (hand tracking, which merges tracked hands that
+converge onto one, and crop TTA confidence) on frames [start, stop) of a video; ``run_chunks`` runs several chunks
 at once and joins them in frame order. Each chunk's tracker starts with a palm-detector
 search; the TTA views are seeded per frame, so a frame's result does not depend on the
 chunking except through that search.
@@ -32,7 +32,6 @@ from tqdm import tqdm
 
 from handmotion.observe.detection import HandDetection
 from handmotion.observe.hand_tracker import HandTracker
-from handmotion.observe.tracking import suppress_duplicates
 from handmotion.observe.tta import confidence_from_sigma, crop_tta_sigma
 from handmotion.observe.video import Frame, iter_frames
 
@@ -61,8 +60,9 @@ class ChunkJob:
 
 @dataclasses.dataclass
 class ChunkResult:
-    """Per frame the detections (keypoint confidence set) and the time stamp; duplicates
-    dropped and frames on which the palm detector ran."""
+    """Per frame the detections (keypoint confidence set) and the time stamp; the tracked
+    hands the tracker merged as duplicates (``HandTracker.n_merged``) and the frames on
+    which the palm detector ran."""
 
     frames: list[list[HandDetection]]
     times: list[float]
@@ -84,8 +84,7 @@ def detect_stream(frames_in: Iterable[Frame], tracker_options: dict[str, Any], t
     result = ChunkResult([], [])
     with HandTracker(**tracker_options) as tracker:
         for frame in frames_in:
-            detections, dropped = suppress_duplicates(tracker(frame.image_rgb))
-            result.n_duplicates += dropped
+            detections = tracker(frame.image_rgb)
             if tta and detections:
                 rng = np.random.default_rng([seed, frame.index])
                 sigmas = crop_tta_sigma(frame.image_rgb, detections, tracker.landmarks, rng, tta_views)
@@ -96,7 +95,7 @@ def detect_stream(frames_in: Iterable[Frame], tracker_options: dict[str, Any], t
             result.times.append(frame.time_s)
             if len(result.frames) % PROGRESS_EVERY == 0:
                 report(PROGRESS_EVERY)
-        result.n_searches = tracker.n_searches
+        result.n_searches, result.n_duplicates = tracker.n_searches, tracker.n_merged
     report(len(result.frames) % PROGRESS_EVERY)
     return result
 

@@ -1,8 +1,8 @@
 """detect: video (or folder of images) -> one Observations per hand track.
 
 Stages per frame: hand tracking (``hand_tracker``: the landmark network on the
-previous frame's crop, MediaPipe's palm detector only where it is needed) ->
-duplicate suppression -> optional test-time-augmentation confidence (the landmark
+previous frame's crop, MediaPipe's palm detector only where it is needed; tracked hands
+that converge onto one are merged) -> optional test-time-augmentation confidence (the landmark
 network on turned and zoomed crops, ``tta.crop_tta_sigma``); then over the whole
 video: linking into tracks and one handedness per track.
 
@@ -167,8 +167,9 @@ def detect_frames(
 ) -> tuple[list[list[HandDetection]], list[float], int, int]:
     """Per frame of ``frames_in`` (one video's frames, in order, in this process; the
     tracker of ``hand_tracker`` with ``detector_options``, its keyword arguments): the
-    detections (duplicates dropped, keypoint confidence set) and the time stamp; also the
-    number of duplicates dropped and of frames on which the palm detector ran.
+    detections (keypoint confidence set) and the time stamp; also the number of tracked
+    hands merged as duplicates (``HandTracker.n_merged``) and of frames on which the palm
+    detector ran.
     ``n_frames`` only sizes the progress bar."""
     with tqdm(total=n_frames, desc="detect", disable=not progress) as bar:
         result = detect_stream(frames_in, detector_options, tta, tta_views, tta_gamma_px, seed, bar.update)

@@ -15,7 +15,8 @@ detection + landmarks, static-image mode) runs on
 A search's detections that coincide with a tracked hand (mean keypoint distance below
 ``DUPLICATE_DISTANCE`` hand sizes) are dropped in favour of the tracked one, as
 MediaPipe's graph prefers tracked crops over new palm detections; tracked hands that
-converge onto one hand are merged the same way.
+converge onto one hand are merged the same way (the one tracked first stays) and
+counted in ``n_merged``.
 
 The calls depend on each other: one tracker sees the frames of one video in order.
 """
@@ -85,6 +86,8 @@ class HandTracker:
         self._since_search = 0
         #: Frames so far on which the palm detector ran.
         self.n_searches = 0
+        #: Tracked hands so far that converged onto another tracked hand and were merged.
+        self.n_merged = 0
 
     def __call__(self, image_rgb: np.ndarray) -> list[HandDetection]:
         tracked: list[HandDetection] = []
@@ -98,6 +101,8 @@ class HandTracker:
                 det = detection_from_landmarks(out.keypoints_px[i], float(out.right_prob[i]), out.world_m[i])
                 if _is_new(det, tracked):
                     tracked.append(det)
+                else:
+                    self.n_merged += 1
         self._since_search += 1
         if len(tracked) < self.max_num_hands and (not tracked or lost or self._since_search >= self.search_interval):
             self.n_searches += 1
