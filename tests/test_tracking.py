@@ -154,6 +154,22 @@ def test_decide_side_votes() -> None:
     assert decide_side(make_track(weak_left, [right] * 8), geometry_weight=0.0).side == "left"
 
 
+def test_a_gap_is_bridged_when_the_hand_geometry_overrules_swapped_labels() -> None:
+    """One hand, still, labelled left before a 0.6 s gap and right after it (a hand seen
+    from the back: the rendered pinch__right_31 split this way). Its 3D landmarks are a
+    right hand throughout, so the two halves are one track; when they are a left hand
+    before the gap too, labels and geometry agree that the sides differ: two tracks."""
+    right = right_hand_points() @ Rotation.random(random_state=2).as_matrix().T
+    times = np.arange(48) / FPS
+
+    def frames(world_before: np.ndarray) -> list[list[HandDetection]]:
+        return [[detection_at((300, 200), "left", 0.9, world=world_before, seed=1)] if f < 15 else
+                [] if f < 33 else [detection_at((300, 200), "right", 0.9, world=right, seed=1)] for f in range(48)]
+
+    assert [len(t.frame_indices) for t in link_tracks(frames(right), times)] == [30]
+    assert [len(t.frame_indices) for t in link_tracks(frames(mirror_x(right)), times)] == [15, 15]
+
+
 def ids_by_seed(track: Track) -> set[int]:
     """Which synthetic hands (told apart by their keypoint shape seeds 1 and 2) a track holds."""
     shapes = {s: detection_at((0, 0), seed=s).keypoints2d_px for s in (1, 2)}

@@ -60,7 +60,7 @@ LINK_GAP_S = 0.1
 SIDE_COST = 0.3
 #: The frame-to-frame pass compares a detection's label with this many of the tracklet's last ones.
 SIDE_MEMORY = 10
-#: Tracklets whose summed label votes reach this size on opposite sides are never stitched.
+#: Tracklets whose summed side votes reach this size on opposite sides are never stitched (``_sides_contradict``).
 SIDE_EVIDENCE = 2.0
 #: Weight of the gap between two tracklets' mean P(right) when ranking stitches.
 STITCH_SIDE_COST = 1.0
@@ -178,24 +178,46 @@ def _link_frames(frames, times, max_hands: int, max_jump: float, max_speed: floa
     return tracklets
 
 
-def _side_evidence(seq: Sequence[HandDetection]) -> float:
-    """Summed label votes (2 P(right) - 1) of a detection list: > 0 right, < 0 left."""
-    return float(sum(2.0 * d.right_prob - 1.0 for d in seq))
+def _side_votes(dets: Sequence[HandDetection]) -> tuple[np.ndarray, np.ndarray]:
+    """Per detection, (n,) each in [-1, 1], positive = right: the detector's label vote
+    ``2 P(right) - 1`` and the chirality vote ``tanh(chirality / CHIRALITY_SCALE)`` of its
+    3D landmarks (NaN without them)."""
+    label = np.array([2.0 * d.right_prob - 1.0 for d in dets])
+    geometry = np.full(len(dets), np.nan)
+    has = [k for k, d in enumerate(dets) if d.landmarks3d_m is not None]
+    if has:
+        geometry[has] = np.tanh(chirality_score(np.stack([dets[k].landmarks3d_m for k in has])) / CHIRALITY_SCALE)
+    return label, geometry
 
 
-def _stitch_cost(a, b, times, others: np.ndarray, max_hands: int, max_jump: float, max_speed: float,
-                 max_gap_s: float) -> float:
+def _side_evidence(seq: Sequence[HandDetection]) -> tuple[float, float]:
+    """Summed side votes of a detection list: the labels alone, and labels plus chirality
+    (as ``decide_side`` weighs them); > 0 right, < 0 left."""
+    label, geometry = _side_votes(seq)
+    return float(label.sum()), float(label.sum() + np.nansum(geometry))
+
+
+def _sides_contradict(ea: tuple[float, float], eb: tuple[float, float]) -> bool:
+    """Two tracklets' ``_side_evidence`` name opposite sides with at least
+    ``SIDE_EVIDENCE`` each, by the labels and by labels plus chirality alike: either
+    kind alone can be wrong (labels swap on a hand seen edge-on or from the back; the
+    chirality of small hands' 3D landmarks is noisy)."""
+    return all(x * y < 0 and min(abs(x), abs(y)) >= SIDE_EVIDENCE for x, y in zip(ea, eb))
+
+
+def _stitch_cost(a, b, ea: tuple[float, float], eb: tuple[float, float], times, others: np.ndarray,
+                 max_hands: int, max_jump: float, max_speed: float, max_gap_s: float) -> float:
     """Cost of tracklet ``b`` continuing tracklet ``a`` (inf where it cannot): ``b`` starts
-    after ``a`` ends, at most ``max_gap_s`` later, at a plausible step, their sides do not
-    contradict each other, and no frame of the gap already shows ``max_hands`` hands in
+    after ``a`` ends, at most ``max_gap_s`` later, at a plausible step, their sides
+    (``ea``, ``eb``: ``_side_evidence``) do not contradict each other
+    (``_sides_contradict``), and no frame of the gap already shows ``max_hands`` hands in
     ``others`` (per frame, the detections of the other tracklets). The cost is the step
     cost plus ``STITCH_SIDE_COST`` times the gap between their mean P(right)."""
     last, first = a[0][-1], b[0][0]
     dt = times[first] - times[last]
     if first <= last or dt > max_gap_s + 1e-9 or (others[last + 1 : first] >= max_hands).any():
         return np.inf
-    ea, eb = _side_evidence(a[1]), _side_evidence(b[1])
-    if ea * eb < 0 and min(abs(ea), abs(eb)) >= SIDE_EVIDENCE:
+    if _sides_contradict(ea, eb):
         return np.inf
     step = _step_cost(a[1][-1], b[1][0], dt, max_jump, max_speed)
     if step > 1.0:
@@ -213,13 +235,15 @@ def _stitch(tracklets, times, n_frames: int, max_hands: int, max_jump: float, ma
     for idx, _ in tracklets:
         count[idx] += 1
     cost = np.full((n, n), np.inf)
+    evidence = [_side_evidence(t[1]) for t in tracklets]
     for i, a in enumerate(tracklets):
         for j, b in enumerate(tracklets):
             if i != j:
                 others = count.copy()
                 others[a[0]] -= 1
                 others[b[0]] -= 1
-                cost[i, j] = _stitch_cost(a, b, times, others, max_hands, max_jump, max_speed, max_gap_s)
+                cost[i, j] = _stitch_cost(a, b, evidence[i], evidence[j], times, others, max_hands, max_jump,
+                                          max_speed, max_gap_s)
     # a feasible link costs at most 1 + STITCH_SIDE_COST: each link taken lowers the total
     reward = 2.0 + STITCH_SIDE_COST
     successor: dict[int, int] = {}
@@ -341,10 +365,9 @@ def decide_side(track: Track, label_weight: float = 1.0, geometry_weight: float 
     geometry_vote``. ``label_vote`` is the mean of (2 P(right) - 1) over frames;
     ``geometry_vote`` the mean of tanh(chirality / CHIRALITY_SCALE) over frames with 3D
     landmarks (None without any). Ties go to the label vote, then to 'right'."""
-    p_right = np.array([d.right_prob for d in track.detections])
-    label_vote = float((2.0 * p_right - 1.0).mean())
-    worlds = [d.landmarks3d_m for d in track.detections if d.landmarks3d_m is not None]
-    geometry_vote = float(np.tanh(chirality_score(np.stack(worlds)) / CHIRALITY_SCALE).mean()) if worlds else None
+    label, geometry = _side_votes(track.detections)
+    label_vote = float(label.mean())
+    geometry_vote = float(np.nanmean(geometry)) if np.isfinite(geometry).any() else None
     total = label_weight * label_vote + (geometry_weight * geometry_vote if geometry_vote is not None else 0.0)
     if total == 0.0:
         total = label_vote
