@@ -256,9 +256,9 @@ def data_prepare(
     grab: Optional[Path] = typer.Option(None, help="GRAB folder of its own npz files."),
     trajectories: Optional[Path] = typer.Option(None, help="Folder of 21-joint trajectory npz files."),
     trajectory_speeds: str = typer.Option("1", help="Comma-separated playback speeds the trajectories are cut at "
-                                          "(1 = as recorded; 0.6 = slowed down; the shipped prior: 0.6,0.8,1,1.25)."),
+                                          "(1 = as recorded, the shipped prior; 0.6 = slowed down)."),
     trajectory_stride: int = typer.Option(TRAJECTORY_CLIP_STRIDE, help="Frames between the starts of overlapping "
-                                          "trajectory clips (the shipped prior: 16)."),
+                                          "trajectory clips."),
     synth: int = typer.Option(0, help=f"Number of generated {CLIP_LENGTH}-frame clips to add."),
     synth_seed: int = typer.Option(0, help=f"First seed of the generated clips (training seeds are < {EVAL_SEED_BASE})."),
     val_fraction: float = typer.Option(0.1, help="Fraction of source sequences held out for validation."),
