@@ -26,6 +26,17 @@ def replace_schedule(config, **schedule):
     return dataclasses.replace(config, stages=tuple(dataclasses.replace(s, **schedule) for s in config.stages))
 
 
+def with_residual(config, weight: float, smooth: float, stage: str = "stage2"):
+    """``config`` whose ``stage`` frees the per-frame pose residual on the decoded pose,
+    held by |r|^2 (``weight``) and its velocity (``smooth``); both 0 and no variable:
+    without it."""
+    keep = bool(weight or smooth)
+    stages = tuple(dataclasses.replace(s, variables=tuple(v for v in s.variables if v != "pose_residual")
+                                       + (("pose_residual",) if keep else ())) if s.name == stage else s
+                   for s in config.stages)
+    return replace_stage(dataclasses.replace(config, stages=stages), stage, residual=weight, residual_smooth=smooth)
+
+
 def pick(variants: dict[str, T], patterns: Sequence[str] | None) -> dict[str, T]:
     """The variants whose name contains one of ``patterns`` (None: all of them)."""
     return {k: v for k, v in variants.items() if patterns is None or any(p in k for p in patterns)}

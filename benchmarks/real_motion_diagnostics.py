@@ -31,7 +31,7 @@ from handmotion.motion.datasets.trajectories import LEAP_VALIDATION_RECORDINGS
 from handmotion.runtime import shared_data_root
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from fit_variants import pick, replace_stage  # noqa: E402
+from fit_variants import pick, replace_stage, with_residual  # noqa: E402
 
 TUNING = ("grab__right_12", "gun__right_1")
 
@@ -55,6 +55,13 @@ def variants(method: str) -> dict[str, object]:
         out["hmp 3D scale 30 mm, weight 1.5e5"] = dataclasses.replace(
             replace_stage(base, "stage2", landmarks3d=1.5e5), gm_sigma_m=0.03)
         out["hmp with pose smoothness 1 (as the no-prior row)"] = replace_stage(base, "stage2", pose_smooth=1.0)
+    if method in ("hmp", "pca"):
+        for w, ws in ((1.0, 0.0), (10.0, 0.0), (100.0, 0.0), (1.0, 0.1), (10.0, 0.1), (10.0, 0.3), (10.0, 1.0), (100.0, 1.0),
+                       (1.0, 1.0), (10.0, 3.0), (10.0, 10.0), (3.0, 3.0), (10.0, 30.0)):
+            out[f"{method} pose residual {w:g}, smoothness {ws:g}"] = with_residual(base, w, ws)
+        for ws in (3.0, 10.0):
+            out[f"{method} pose residual 10, smoothness {ws:g}, 3D weight 1e5"] = with_residual(
+                replace_stage(base, "stage2", landmarks3d=1e5), 10.0, ws)
     return out
 
 

@@ -37,7 +37,7 @@ from handmotion.rendered import FULL, evaluate_recording, fitted_joints
 from handmotion.runtime import shared_data_root
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from fit_variants import pick, replace_stage  # noqa: E402
+from fit_variants import pick, replace_stage, with_residual  # noqa: E402
 
 #: Seed offset of the tuning renders (the report split's is 700).
 SEED_OFFSET = 800
@@ -52,6 +52,11 @@ def variants() -> dict[str, object]:
     for w in (0.02, 0.2):
         out[f"2D weight {w:g}"] = replace_stage(base, "stage2", kp2d=w)
     out["3D weight 1e5, 2D weight 0.2"] = replace_stage(base, "stage2", landmarks3d=1e5, kp2d=0.2)
+    for w, ws in ((10.0, 0.0), (10.0, 0.3), (10.0, 1.0), (100.0, 1.0), (10.0, 3.0), (10.0, 10.0), (3.0, 3.0), (10.0, 30.0)):
+        out[f"pose residual {w:g}, smoothness {ws:g}"] = with_residual(base, w, ws)
+    for ws in (3.0, 10.0):
+        out[f"pose residual 10, smoothness {ws:g}, 3D weight 1e5"] = with_residual(
+            replace_stage(base, "stage2", landmarks3d=1e5), 10.0, ws)
     return out
 
 

@@ -22,7 +22,7 @@ from handmotion.evaluate.video_protocol import REPORT_CLIPS, TUNE_CLIPS, VideoSe
 from handmotion.fit import preset
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from fit_variants import pick, replace_schedule, replace_stage  # noqa: E402
+from fit_variants import pick, replace_schedule, replace_stage, with_residual  # noqa: E402
 
 
 def variants() -> dict[str, object]:
@@ -37,6 +37,11 @@ def variants() -> dict[str, object]:
         replace_stage(base, None, transl_accel=0.0), lr_step=200, lr_gamma=0.7)
     out["learning rate halved every 25 iterations"] = replace_schedule(base, lr_step=25, lr_gamma=0.5)
     out["shipped default (acceleration 0.1, learning rate halved every 50 iterations)"] = base
+    for w, ws in ((10.0, 0.0), (10.0, 0.3), (10.0, 1.0), (100.0, 1.0), (10.0, 3.0), (10.0, 10.0), (3.0, 3.0), (10.0, 30.0)):
+        out[f"pose residual {w:g}, smoothness {ws:g}"] = with_residual(base, w, ws)
+    for ws in (3.0, 10.0):
+        out[f"pose residual 10, smoothness {ws:g}, 3D weight 1e5"] = with_residual(
+            replace_stage(base, "stage2", landmarks3d=1e5), 10.0, ws)
     return out
 
 

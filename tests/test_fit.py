@@ -204,3 +204,24 @@ def test_subnormals_are_flushed_inside_the_block_and_restored_after():
             pass
         assert _denormals_flushed()  # a nested block restores the outer mode, not "off"
     assert not _denormals_flushed() and float(tiny * 1.0) > 0
+
+
+def test_pose_residual_reaches_what_the_prior_does_not_decode(sim, model):
+    """A free residual on the decoded pose fits the 2D evidence closer than the prior alone;
+    its size term holds it: the heavier the weight, the smaller the residual."""
+
+    def with_residual(config, weight):
+        s1, s2 = config.stages
+        s2 = dataclasses.replace(s2, variables=tuple(dict.fromkeys(s2.variables + ("pose_residual",))),
+                                 weights=dataclasses.replace(s2.weights, residual=weight, residual_smooth=0.0))
+        return dataclasses.replace(config, stages=(s1, s2))
+
+    base = quick("hmp")
+    plain = fit(sim.observations, config=base, model=model).stages[-1].final
+    free = fit(sim.observations, config=with_residual(base, 0.0), model=model).stages[-1].final
+    light = fit(sim.observations, config=with_residual(base, 10.0), model=model).stages[-1].final
+    heavy = fit(sim.observations, config=with_residual(base, 1e3), model=model).stages[-1].final
+    assert "residual" not in plain and "residual" not in free
+    assert free["kp2d"] < 0.9 * plain["kp2d"]
+    assert heavy["residual"] < 0.05 * light["residual"]
+    assert light["kp2d"] < heavy["kp2d"]

@@ -38,6 +38,10 @@ def test_preset_stages_are_what_runs(method):
         assert s.weights.prior == pytest.approx(ref.weights.prior * record.prior_weight_scale)
         assert s.weights.pose_smooth == (ref.weights.pose_smooth if record.pose_smoothness else 0.0)
         assert s.weights.kp2d == ref.weights.kp2d and s.iterations == ref.iterations
+        keeps = record.pose_residual and "pose_residual" in ref.variables
+        assert ("pose_residual" in s.variables) == keeps
+        assert (s.weights.residual, s.weights.residual_smooth) == \
+               ((ref.weights.residual, ref.weights.residual_smooth) if record.pose_residual else (0.0, 0.0))
 
 
 def test_baseline_weights_as_measured():
@@ -56,6 +60,15 @@ def test_iteration_override_changes_iterations_only(name):
     assert [dataclasses.replace(s, iterations=0) for s in short.stages] == \
            [dataclasses.replace(s, iterations=0) for s in plain.stages]
     assert (short.preset, short.shape_prior_centre) == (plain.preset, plain.shape_prior_centre)
+
+
+def test_only_the_clip_priors_keep_a_pose_residual():
+    """The residual corrects a decoded clip (VAE, PCA); the per-frame priors' latent is the pose."""
+    s2 = dataclasses.replace(default_stages()[1], variables=default_stages()[1].variables + ("pose_residual",))
+    kept = {m.name for m in METHOD_TABLE if m.stages == "all" and "pose_residual" in apply_method((s2,), m)[0].variables}
+    assert kept == {"hmp", "pca"}
+    with pytest.raises(ValueError, match="needs 'latent'"):
+        dataclasses.replace(default_stages()[0], variables=("transl", "pose_residual"))
 
 
 def test_config_must_match_its_method():

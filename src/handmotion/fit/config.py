@@ -46,7 +46,7 @@ from dataclasses import dataclass
 from handmotion.fit.methods import DEFAULT_METHOD, METHODS, apply_method, get_method
 
 #: Variables a stage may free.
-VARIABLES = ("global_orient", "transl", "betas", "latent")
+VARIABLES = ("global_orient", "transl", "betas", "latent", "pose_residual")
 
 
 @dataclass(frozen=True)
@@ -63,6 +63,8 @@ class LossWeights:
     prior: float = 0.0  # lambda_MP: the prior's negative log-likelihood of the latent
     pose_smooth: float = 0.0  # the "no prior" baseline's smoothness of the local pose (rad^2/s^2)
     landmarks3d: float = 0.0  # lambda_3D: confidence-weighted Geman-McClure of the centroid-relative 3D landmark error (m^2)
+    residual: float = 0.0  # |per-frame pose residual on the decoded pose|^2 summed over the 15 joints (rad^2); not in the paper
+    residual_smooth: float = 0.0  # (rate * |r_t+1 - r_t|)^2 / 2 of that residual, summed over joints (rad^2/s^2); not in the paper
 
 
 @dataclass(frozen=True)
@@ -83,6 +85,8 @@ class StageConfig:
         unknown = [v for v in self.variables if v not in VARIABLES]
         if unknown:
             raise ValueError(f"stage {self.name!r}: unknown variables {unknown}; choose from {VARIABLES}")
+        if "pose_residual" in self.variables and "latent" not in self.variables:
+            raise ValueError(f"stage {self.name!r}: a pose residual corrects the decoded pose: it needs 'latent' too")
         if self.iterations < 0 or self.lr <= 0:
             raise ValueError(f"stage {self.name!r}: iterations must be >= 0 and lr > 0")
 

@@ -68,6 +68,12 @@ def shape_prior_loss(betas: torch.Tensor) -> torch.Tensor:
     return (betas**2).sum()
 
 
+def pose_residual_loss(residual: torch.Tensor) -> torch.Tensor:
+    """Size of a (T, 15, 3) axis-angle pose residual: ``sum_j |r_j|^2`` averaged over frames (rad^2).
+    Its velocity term is ``translation_smoothness_loss`` of the (T, 45) residual."""
+    return (residual**2).sum((-1, -2)).mean()
+
+
 def _per_step(rate: float | torch.Tensor, like: torch.Tensor) -> float | torch.Tensor:
     """``rate`` (1/s): a number, or (T-1,) per consecutive pair shaped to broadcast over ``like``."""
     if isinstance(rate, torch.Tensor):

@@ -34,7 +34,9 @@ class Method:
     generated sequences, docs/fitting.md); the zero-likelihood "none" prior gets 0 so
     the record shows no prior term. ``pose_smoothness``: keep the stages' local-pose
     smoothness weight (methods whose latent is the per-frame pose: a per-frame
-    likelihood says nothing about time); otherwise it is set to 0.
+    likelihood says nothing about time); otherwise it is set to 0. ``pose_residual``: keep
+    the stages' per-frame pose residual (fit/config.py), for the priors that decode clips
+    (VAE, PCA) and can miss a real pose; the per-frame priors' latent is the pose itself.
     """
 
     name: str
@@ -44,6 +46,7 @@ class Method:
     stages: str
     prior_weight_scale: float = 1.0
     pose_smoothness: bool = False
+    pose_residual: bool = False
     scored_frames: str = "all"
 
     def __post_init__(self) -> None:
@@ -66,11 +69,12 @@ METHOD_TABLE: tuple[Method, ...] = (
     Method("slerp", "+ SLERP over gaps", prior=None, fill_gaps=True, stages="none"),
     Method("no-prior", "no prior (pose smoothness)", prior="none", fill_gaps=True, stages="all",
            prior_weight_scale=0.0, pose_smoothness=True),
-    Method("pca", "PCA prior", prior="pca", fill_gaps=True, stages="all", prior_weight_scale=0.01),
+    Method("pca", "PCA prior", prior="pca", fill_gaps=True, stages="all", prior_weight_scale=0.01,
+           pose_residual=True),
     Method("gmm", "GMM prior", prior="gmm", fill_gaps=True, stages="all", prior_weight_scale=1e-4,
            pose_smoothness=True),
     Method("stage1", "stage 1 (orient, transl, shape)", prior=None, fill_gaps=True, stages="without-latent"),
-    Method("hmp", "stage 2 (HMP)", prior="default", fill_gaps=True, stages="all"),
+    Method("hmp", "stage 2 (HMP)", prior="default", fill_gaps=True, stages="all", pose_residual=True),
 )
 METHODS: tuple[str, ...] = tuple(m.name for m in METHOD_TABLE)
 #: The full method (what ``handmotion fit`` runs).
@@ -87,8 +91,8 @@ def get_method(name: str) -> Method:
 
 def apply_method(stages: tuple, method: Method) -> tuple:
     """The stages (``StageConfig``s) that run for ``method``: selected by
-    ``method.stages``, with the prior weight scaled and the pose smoothness weight kept
-    or zeroed as the record says."""
+    ``method.stages``, with the prior weight scaled, and the pose smoothness weight and
+    the pose residual kept or removed, as the record says."""
     if method.stages == "none":
         return ()
     if method.stages == "without-latent":
@@ -98,7 +102,11 @@ def apply_method(stages: tuple, method: Method) -> tuple:
         w = s.weights
         weights = dataclasses.replace(w, prior=w.prior * method.prior_weight_scale,
                                       pose_smooth=w.pose_smooth if method.pose_smoothness else 0.0)
-        out.append(dataclasses.replace(s, weights=weights))
+        variables = s.variables
+        if not method.pose_residual:
+            variables = tuple(v for v in variables if v != "pose_residual")
+            weights = dataclasses.replace(weights, residual=0.0, residual_smooth=0.0)
+        out.append(dataclasses.replace(s, variables=variables, weights=weights))
     return tuple(out)
 
 

@@ -1,8 +1,9 @@
 """The multi-stage optimiser: one loop that runs a list of stage configs.
 
 Variables (right hand, one track): per-frame global orientation (6D, as the
-authors' code) and translation, one ``betas`` per track, and the prior's latent
-codes, one per window (fit/windows.py). The loop runs ``config.stages`` as they are
+authors' code) and translation, one ``betas`` per track, the prior's latent
+codes, one per window (fit/windows.py), and where a stage frees it a per-frame pose
+residual (axis-angle, (T, 15, 3), right-multiplied onto the decoded local pose). The loop runs ``config.stages`` as they are
 (``preset`` already applied the method's record, fit/methods.py) and never asks which
 method it is: a stage that frees ``latent`` decodes the local pose from the prior
 over the windows, stitched and interpolated from the prior's grid to the frame
@@ -89,6 +90,9 @@ class _Problem:
             "betas": m.betas.clone().requires_grad_(True),
         }
         self.uses_prior = any("latent" in s.variables for s in config.stages)
+        if any("pose_residual" in s.variables for s in config.stages):
+            # a per-frame correction (axis-angle, right-multiplied) of the decoded local pose
+            self.vars["pose_residual"] = torch.zeros_like(m.hand_pose).requires_grad_(True)
         if self.uses_prior:
             if prior is None:
                 raise ValueError(f"method {config.method!r} frees the latent: it needs a motion prior")
@@ -125,9 +129,12 @@ class _Problem:
 
     # --- objective ---------------------------------------------------------------------------
     def pose(self, stage: StageConfig) -> torch.Tensor:
-        if "latent" in stage.variables:
-            return self.decoded_pose()
-        return self.pose_init
+        if "latent" not in stage.variables:
+            return self.pose_init
+        pose = self.decoded_pose()
+        if "pose_residual" in stage.variables:
+            pose = pose @ axis_angle_to_rotmat(self.vars["pose_residual"])
+        return pose
 
     def current(self, stage: StageConfig) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor]:
         orient = rot6d_to_rotmat(self.vars["global_orient"])
@@ -163,6 +170,12 @@ class _Problem:
             out["transl_accel"] = losses.translation_acceleration_loss(transl, self.rate)
         if w.prior and "latent" in stage.variables:
             out["prior"] = self.prior.latent_nll(self.vars["latent"]).mean()
+        if "pose_residual" in stage.variables:
+            r = self.vars["pose_residual"]
+            if w.residual:
+                out["residual"] = losses.pose_residual_loss(r)
+            if w.residual_smooth:
+                out["residual_smooth"] = losses.translation_smoothness_loss(r.reshape(r.shape[0], -1), self.rate)
         if w.pose_smooth and "latent" in stage.variables:
             out["pose_smooth"] = losses.rotation_smoothness_loss(pose, self.rate)
         return out
