@@ -56,12 +56,13 @@ def variants(method: str) -> dict[str, object]:
             replace_stage(base, "stage2", landmarks3d=1.5e5), gm_sigma_m=0.03)
         out["hmp with pose smoothness 1 (as the no-prior row)"] = replace_stage(base, "stage2", pose_smooth=1.0)
     if method in ("hmp", "pca"):
+        # the pose residual (shipped: size 10, velocity 3, with the 3D weight at 1e5; before: none, 3e5)
+        before = replace_stage(base, "stage2", landmarks3d=3e5)
+        out[f"{method} without the pose residual, 3D weight 3e5 (the default before the residual)"] = with_residual(before, 0.0, 0.0)
         for w, ws in ((1.0, 0.0), (10.0, 0.0), (100.0, 0.0), (1.0, 0.1), (10.0, 0.1), (10.0, 0.3), (10.0, 1.0), (100.0, 1.0),
                        (1.0, 1.0), (10.0, 3.0), (10.0, 10.0), (3.0, 3.0), (10.0, 30.0)):
-            out[f"{method} pose residual {w:g}, smoothness {ws:g}"] = with_residual(base, w, ws)
-        for ws in (3.0, 10.0):
-            out[f"{method} pose residual 10, smoothness {ws:g}, 3D weight 1e5"] = with_residual(
-                replace_stage(base, "stage2", landmarks3d=1e5), 10.0, ws)
+            out[f"{method} pose residual {w:g}, smoothness {ws:g}, 3D weight 3e5"] = with_residual(before, w, ws)
+        out[f"{method} pose residual 10, smoothness 10, 3D weight 1e5"] = with_residual(base, 10.0, 10.0)
     return out
 
 

@@ -45,18 +45,20 @@ SEED_OFFSET = 800
 
 def variants() -> dict[str, object]:
     base = preset("default")
-    out = {"default (3D weight 3e5, 3D scale 10 mm, 2D weight 0.05)": base}
+    out = {"default (3D weight 1e5, 3D scale 10 mm, 2D weight 0.05, pose residual 10 / 3)": base}
     for w in (0.0, 1e4, 3e4, 5e4, 1e5, 2e5, 1e6):
         out[f"3D weight {w:g}"] = replace_stage(base, "stage2", landmarks3d=w)
     out["3D scale 30 mm"] = dataclasses.replace(base, gm_sigma_m=0.03)
     for w in (0.02, 0.2):
         out[f"2D weight {w:g}"] = replace_stage(base, "stage2", kp2d=w)
     out["3D weight 1e5, 2D weight 0.2"] = replace_stage(base, "stage2", landmarks3d=1e5, kp2d=0.2)
+    # the pose residual (shipped: size 10, velocity 3, with the 3D weight at 1e5; before: none, 3e5)
+    out["without the pose residual, 3D weight 3e5 (the default before the residual)"] = with_residual(
+        replace_stage(base, "stage2", landmarks3d=3e5), 0.0, 0.0)
     for w, ws in ((10.0, 0.0), (10.0, 0.3), (10.0, 1.0), (100.0, 1.0), (10.0, 3.0), (10.0, 10.0), (3.0, 3.0), (10.0, 30.0)):
-        out[f"pose residual {w:g}, smoothness {ws:g}"] = with_residual(base, w, ws)
-    for ws in (3.0, 10.0):
-        out[f"pose residual 10, smoothness {ws:g}, 3D weight 1e5"] = with_residual(
-            replace_stage(base, "stage2", landmarks3d=1e5), 10.0, ws)
+        out[f"pose residual {w:g}, smoothness {ws:g}, 3D weight 3e5"] = with_residual(
+            replace_stage(base, "stage2", landmarks3d=3e5), w, ws)
+    out["pose residual 10, smoothness 10, 3D weight 1e5"] = with_residual(base, 10.0, 10.0)
     return out
 
 

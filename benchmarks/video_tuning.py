@@ -26,7 +26,7 @@ from fit_variants import pick, replace_schedule, replace_stage, with_residual  #
 
 
 def variants() -> dict[str, object]:
-    base = preset("default")  # translation acceleration 0.1, learning rate halved every 50 iterations
+    base = preset("default")  # translation acceleration 0.1, learning rate halved every 50 iterations, pose residual
     out = {"translation acceleration 0 (velocity term only, the paper's)": replace_stage(base, None, transl_accel=0.0)}
     for w in (0.3, 1.0, 3.0, 10.0):  # the shipped 0.1 is the base
         out[f"translation acceleration {w:g}"] = replace_stage(base, None, transl_accel=w)
@@ -36,12 +36,14 @@ def variants() -> dict[str, object]:
     out["learning rate 0.7x every 200, acceleration 0 (main before issue 12's video work)"] = replace_schedule(
         replace_stage(base, None, transl_accel=0.0), lr_step=200, lr_gamma=0.7)
     out["learning rate halved every 25 iterations"] = replace_schedule(base, lr_step=25, lr_gamma=0.5)
-    out["shipped default (acceleration 0.1, learning rate halved every 50 iterations)"] = base
+    out["shipped default (acceleration 0.1, learning rate halved every 50 iterations, pose residual 10 / 3, 3D weight 1e5)"] = base
+    # the pose residual (shipped: size 10, velocity 3, with the 3D weight at 1e5; before: none, 3e5)
+    out["without the pose residual, 3D weight 3e5 (the default before the residual)"] = with_residual(
+        replace_stage(base, "stage2", landmarks3d=3e5), 0.0, 0.0)
     for w, ws in ((10.0, 0.0), (10.0, 0.3), (10.0, 1.0), (100.0, 1.0), (10.0, 3.0), (10.0, 10.0), (3.0, 3.0), (10.0, 30.0)):
-        out[f"pose residual {w:g}, smoothness {ws:g}"] = with_residual(base, w, ws)
-    for ws in (3.0, 10.0):
-        out[f"pose residual 10, smoothness {ws:g}, 3D weight 1e5"] = with_residual(
-            replace_stage(base, "stage2", landmarks3d=1e5), 10.0, ws)
+        out[f"pose residual {w:g}, smoothness {ws:g}, 3D weight 3e5"] = with_residual(
+            replace_stage(base, "stage2", landmarks3d=3e5), w, ws)
+    out["pose residual 10, smoothness 10, 3D weight 1e5"] = with_residual(base, 10.0, 10.0)
     return out
 
 

@@ -181,6 +181,8 @@ def test_default_preset_documents_its_departures_from_the_paper():
     s1, s2 = preset("default").stages
     assert (s1.weights.orient, s2.weights.orient, s2.weights.transl_smooth, s2.weights.prior) == (10.0, 10.0, 5.0, 3.0)
     assert preset("default").shape_prior_centre == "init" and preset("paper").shape_prior_centre == "zero"
+    assert "pose_residual" in s2.variables and (s2.weights.residual, s2.weights.residual_smooth) == (10.0, 3.0)
+    assert all("pose_residual" not in s.variables for s in preset("paper").stages)
 
 
 def test_fit_leaves_the_prior_trainable_and_gradient_free(sim, model):

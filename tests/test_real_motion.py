@@ -106,12 +106,14 @@ def test_quick_protocol_on_the_validation_recording(shared_data, tmp_path):
 
 
 def test_fixed_point_exact_evidence_keeps_the_initialisation(shared_data):
-    """With exact evidence the fit must not pull a near-perfect start away from the truth."""
+    """With exact evidence the fit must not pull a near-perfect start away from the truth.
+    grab__right_12 (a fist closing; training split): without the pose residual stage 2
+    ended 0.88 mm and PCA 1.27 mm above the start here (docs/benchmarks.md)."""
     from handmotion.hand import load_hand_model
 
     folder = _leap(shared_data)
     model = load_hand_model("openhand", side="right")
-    seqs = rm.real_sequences(folder, ["wave__right_11"], sim=rm.EXACT, max_seconds=1.0)
+    seqs = rm.real_sequences(folder, ["grab__right_12"], sim=rm.EXACT, max_seconds=1.5)
     init = rm.evaluate_rows(seqs, ["per-frame"], model, preset="fast")["per-frame"]["metrics"]["PA-MPJPE"]
     assert init < 4.0
     got = rm.evaluate_rows(seqs, list(rm.POSE_FIT_ROWS), model, preset="fast")

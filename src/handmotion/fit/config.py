@@ -13,7 +13,7 @@ lambda_tr=1, lambda_os=1, lambda_beta=10, lambda_2D=0.05, lambda_MP=300 (no
 translation smoothness listed for stage 2, so 0). Iterations, lr 0.05, the
 StepLR(200, 0.7) schedule and gradient clipping at 5 are the authors' code's.
 
-``default``: the paper's terms with seven changes measured on held-out generated
+``default``: the paper's terms with eight changes measured on held-out generated
 sequences with 30% of frames missing (docs/fitting.md): the orientation data
 weight is 10 in both stages (paper: 3 and 2), stage 2 keeps the translation
 smoothness of stage 1 (lambda_ts=5; without it the per-frame translation jitters
@@ -28,7 +28,10 @@ its near-perfect start (the hand model's keypoints differ from a tracker's by a 
 2D says nothing about depth); and (issue 12) both stages penalise the translation's
 acceleration (``DEFAULT_TRANSL_ACCEL_WEIGHT``; not in the paper) and halve the learning
 rate every 50 iterations (``DEFAULT_LR_STEP``), which stop the per-frame translation
-jittering. Iterations 100 + 150: as accurate as 150 + 250 and 400 + 400 on the
+jittering; and (issue 12) stage 2 of the clip priors (VAE, PCA) frees a per-frame pose
+residual on the decoded pose, held by its size and its velocity (``DEFAULT_RESIDUAL_WEIGHT``),
+so that the fit can keep real motion the prior does not reproduce, with the 3D landmark
+weight lowered to 1e5. Iterations 100 + 150: as accurate as 150 + 250 and 400 + 400 on the
 measured sequences, and inside the 10 s budget for 300 frames (docs/fitting.md).
 
 ``fast``: ``default`` with 60 + 100 iterations.
@@ -149,12 +152,25 @@ def paper_stages(iterations: tuple[int, int] = PAPER_ITERATIONS, lr: float = 0.0
     return stage1, stage2
 
 
-#: Stage 2's 3D landmark weight in ``default`` and ``fast`` (issue 12, measured on the
-#: training split of the real-motion protocol, docs/benchmarks.md): with exact evidence
-#: the fit then keeps its per-frame start (3.57 mm against 3.31; 5.72 without the term),
-#: with the protocol's noisy landmarks 8.74 mm against 10.09 without it (1e5: 8.86,
-#: 1e6: 9.29, following the landmark noise).
-DEFAULT_LANDMARKS3D_WEIGHT = 3e5
+#: Stage 2's 3D landmark weight in ``default`` and ``fast`` (issue 12, docs/benchmarks.md).
+#: Introduced at 3e5 (real-motion training split: with exact evidence the fit then keeps
+#: its per-frame start, 3.57 mm against 3.31, 5.72 without the term; with the protocol's
+#: simulated landmarks 8.74 mm against 10.09 without it); lowered to 1e5 together with the
+#: pose residual below, chosen on the rendered and video tuning splits, where MediaPipe's
+#: landmarks are wrong as a whole hand and a heavier 3D term follows them.
+DEFAULT_LANDMARKS3D_WEIGHT = 1e5
+#: Stage 2's per-frame pose residual in ``default`` and ``fast`` (issue 12; not in the
+#: paper): a rotation per joint and frame right-multiplied onto the clip prior's decoded
+#: pose, held by |r|^2 (``residual``, rad^2) and its velocity (``residual_smooth``,
+#: rad^2/s^2). The VAE's and the PCA prior's reconstruction of real motion they were not
+#: trained on loses 2.5-3.7 mm (docs/benchmarks.md); without a residual the fit cannot
+#: return to a near-perfect per-frame start (exact evidence on grab__right_12: stage 2 4.10
+#: mm against its initialisation's 3.22). The velocity term keeps detector noise out (a
+#: residual without it: 10.54 mm against 9.43 on the real-motion training split). Chosen
+#: on the rendered, video and real-motion tuning splits
+#: (``benchmarks/rendered_tuning.py``, ``video_tuning.py``, ``real_motion_diagnostics.py``).
+DEFAULT_RESIDUAL_WEIGHT = 10.0
+DEFAULT_RESIDUAL_SMOOTH_WEIGHT = 3.0
 
 
 #: Weight of the translation's acceleration term in both stages of ``default`` and
@@ -185,9 +201,12 @@ def default_stages(iterations: tuple[int, int] = DEFAULT_ITERATIONS) -> tuple[St
     s1 = dataclasses.replace(s1, lr_step=DEFAULT_LR_STEP, lr_gamma=DEFAULT_LR_GAMMA,
                              weights=dataclasses.replace(s1.weights, orient=10.0, transl_accel=DEFAULT_TRANSL_ACCEL_WEIGHT))
     s2 = dataclasses.replace(s2, lr_step=DEFAULT_LR_STEP, lr_gamma=DEFAULT_LR_GAMMA,
+                             variables=s2.variables + ("pose_residual",),
                              weights=dataclasses.replace(s2.weights, orient=10.0, transl_smooth=5.0, prior=3.0,
                                                          transl_accel=DEFAULT_TRANSL_ACCEL_WEIGHT,
-                                                         landmarks3d=DEFAULT_LANDMARKS3D_WEIGHT))
+                                                         landmarks3d=DEFAULT_LANDMARKS3D_WEIGHT,
+                                                         residual=DEFAULT_RESIDUAL_WEIGHT,
+                                                         residual_smooth=DEFAULT_RESIDUAL_SMOOTH_WEIGHT))
     return s1, s2
 
 
