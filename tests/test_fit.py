@@ -185,6 +185,17 @@ def test_default_preset_documents_its_departures_from_the_paper():
     assert all("pose_residual" not in s.variables for s in preset("paper").stages)
 
 
+def test_pose_residual_runs_only_with_3d_landmarks(sim, model):
+    """Without 3D evidence the residual would be held by the 2D term alone: ``fit`` drops it
+    and the result records the config that ran."""
+    config = preset("fast", iterations=(2, 3))
+    assert sim.observations.landmarks3d is None
+    result = fit(sim.observations, config=config, model=model)
+    assert "pose_residual" not in result.config.stages[-1].variables
+    assert "residual" not in result.stages[-1].final
+    assert "pose_residual" not in result.motion.meta["fit_config"]["stages"][-1]["variables"]
+
+
 def test_fit_leaves_the_prior_trainable_and_gradient_free(sim, model):
     """Only the latent is optimised: the prior's weights take no gradient during the fit
     (backward skips them) and are trainable again afterwards."""
@@ -209,21 +220,23 @@ def test_subnormals_are_flushed_inside_the_block_and_restored_after():
 
 
 def test_pose_residual_reaches_what_the_prior_does_not_decode(sim, model):
-    """A free residual on the decoded pose fits the 2D evidence closer than the prior alone;
-    its size term holds it: the heavier the weight, the smaller the residual."""
+    """With 3D landmarks (here exact: the true joints) a free residual on the decoded pose
+    fits them closer than the prior alone; its size term holds it: the heavier the weight,
+    the smaller the residual."""
+    landmarks = sim.joints_cam.numpy().copy()
+    landmarks[~sim.present] = 0.0  # no evidence there: confidence 0
+    obs = sim.observations.replace(landmarks3d=landmarks)
 
-    def with_residual(config, weight):
-        s1, s2 = config.stages
-        s2 = dataclasses.replace(s2, variables=tuple(dict.fromkeys(s2.variables + ("pose_residual",))),
-                                 weights=dataclasses.replace(s2.weights, residual=weight, residual_smooth=0.0))
-        return dataclasses.replace(config, stages=(s1, s2))
+    def variant(weight=None):
+        """``quick`` with the 3D term as the only evidence of stage 2; ``weight``: the residual's size weight (None: none)."""
+        s1, s2 = quick("hmp").stages
+        extra = () if weight is None else ("pose_residual",)
+        s2 = dataclasses.replace(s2, variables=s2.variables + extra,
+                                 weights=dataclasses.replace(s2.weights, kp2d=0.0, landmarks3d=1e5, residual=weight or 0.0))
+        return dataclasses.replace(quick("hmp"), stages=(s1, s2))
 
-    base = quick("hmp")
-    plain = fit(sim.observations, config=base, model=model).stages[-1].final
-    free = fit(sim.observations, config=with_residual(base, 0.0), model=model).stages[-1].final
-    light = fit(sim.observations, config=with_residual(base, 10.0), model=model).stages[-1].final
-    heavy = fit(sim.observations, config=with_residual(base, 1e3), model=model).stages[-1].final
+    plain, free, light, heavy = (fit(obs, config=variant(w), model=model).stages[-1].final for w in (None, 0.0, 10.0, 1e3))
     assert "residual" not in plain and "residual" not in free
-    assert free["kp2d"] < 0.9 * plain["kp2d"]
+    assert free["landmarks3d"] < 0.5 * plain["landmarks3d"]
     assert heavy["residual"] < 0.05 * light["residual"]
-    assert light["kp2d"] < heavy["kp2d"]
+    assert light["landmarks3d"] < heavy["landmarks3d"]

@@ -12,7 +12,7 @@ from dataclasses import dataclass
 
 import torch
 
-from handmotion.fit.config import FitConfig, config_to_dict, preset
+from handmotion.fit.config import FitConfig, config_to_dict, preset, without_pose_residual
 from handmotion.fit.evidence import Evidence
 from handmotion.fit.init import Initialization, initialize
 from handmotion.fit.methods import Method, get_method
@@ -109,6 +109,8 @@ def fit(
     method = get_method(config.method)
     prior = _resolve_prior(prior, method)
     evidence = Evidence.from_observations(obs)  # numpy -> torch, once (float64, CPU; the objective moves it)
+    if evidence.landmarks3d is None:
+        config = without_pose_residual(config)  # the residual needs 3D evidence; the result records what ran
     with intra_op_threads(config.num_threads), flushed_denormals():
         init = initialize(evidence, model, fill_gaps=method.fill_gaps)
         params, reports = run_stages(evidence, init, model, prior, config, progress=progress, dtype=dtype)

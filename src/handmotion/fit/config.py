@@ -31,7 +31,8 @@ rate every 50 iterations (``DEFAULT_LR_STEP``), which stop the per-frame transla
 jittering; and (issue 12) stage 2 of the clip priors (VAE, PCA) frees a per-frame pose
 residual on the decoded pose, held by its size and its velocity (``DEFAULT_RESIDUAL_WEIGHT``),
 so that the fit can keep real motion the prior does not reproduce, with the 3D landmark
-weight lowered to 1e5. Iterations 100 + 150: as accurate as 150 + 250 and 400 + 400 on the
+weight lowered to 1e5 (``fit`` drops the residual where the evidence has no 3D landmarks:
+``without_pose_residual``). Iterations 100 + 150: as accurate as 150 + 250 and 400 + 400 on the
 measured sequences, and inside the 10 s budget for 300 frames (docs/fitting.md).
 
 ``fast``: ``default`` with 60 + 100 iterations.
@@ -229,6 +230,17 @@ def preset(name: str = "default", method: str = DEFAULT_METHOD, seed: int = 0,
                      shape_prior_centre=centre)
 
 
+def without_pose_residual(config: FitConfig) -> FitConfig:
+    """``config`` with the pose residual (variable and weights) removed from every stage:
+    what runs on evidence without 3D landmarks, where the residual, held only by the 2D
+    term, would move the fingers in depth (the synthetic protocol's 2D-only stage 2: 2.9
+    -> 10.6 mm PA-MPJPE with it, ``handmotion benchmark --quick``)."""
+    stages = tuple(dataclasses.replace(s, variables=tuple(v for v in s.variables if v != "pose_residual"),
+                                       weights=dataclasses.replace(s.weights, residual=0.0, residual_smooth=0.0))
+                   for s in config.stages)
+    return dataclasses.replace(config, stages=stages)
+
+
 def config_to_dict(config: FitConfig) -> dict:
     """JSON-ready description of a config (written into every result), with the
     method's record."""
@@ -237,5 +249,5 @@ def config_to_dict(config: FitConfig) -> dict:
 
 __all__ = [
     "VARIABLES", "METHODS", "LossWeights", "StageConfig", "FitConfig", "paper_stages", "preset",
-    "config_to_dict", "PAPER_ITERATIONS", "DEFAULT_ITERATIONS", "FAST_ITERATIONS", "PRESETS", "default_stages",
+    "config_to_dict", "without_pose_residual", "PAPER_ITERATIONS", "DEFAULT_ITERATIONS", "FAST_ITERATIONS", "PRESETS", "default_stages",
 ]
