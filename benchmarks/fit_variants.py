@@ -37,6 +37,22 @@ def with_residual(config, weight: float, smooth: float, stage: str = "stage2"):
     return replace_stage(dataclasses.replace(config, stages=stages), stage, residual=weight, residual_smooth=smooth)
 
 
+#: (size, velocity) weights of the pose residual the tuning scripts try on the 3D weight 3e5.
+RESIDUAL_WEIGHTS = ((10.0, 0.0), (10.0, 0.3), (10.0, 1.0), (100.0, 1.0), (10.0, 3.0), (10.0, 10.0), (3.0, 3.0), (10.0, 30.0))
+
+
+def residual_variants(base, prefix: str = "", extra: tuple = ()) -> dict:
+    """The pose residual's variants of the shipped ``base`` (size 10, velocity 3, 3D weight
+    1e5): the default before it (none, 3D 3e5), ``RESIDUAL_WEIGHTS`` and ``extra`` on the
+    3D weight 3e5, and velocity 10 on 1e5; names start with ``prefix``."""
+    before = replace_stage(base, "stage2", landmarks3d=3e5)
+    out = {f"{prefix}without the pose residual, 3D weight 3e5 (the default before the residual)": with_residual(before, 0.0, 0.0)}
+    for w, ws in extra + RESIDUAL_WEIGHTS:
+        out[f"{prefix}pose residual {w:g}, smoothness {ws:g}, 3D weight 3e5"] = with_residual(before, w, ws)
+    out[f"{prefix}pose residual 10, smoothness 10, 3D weight 1e5"] = with_residual(base, 10.0, 10.0)
+    return out
+
+
 def pick(variants: dict[str, T], patterns: Sequence[str] | None) -> dict[str, T]:
     """The variants whose name contains one of ``patterns`` (None: all of them)."""
     return {k: v for k, v in variants.items() if patterns is None or any(p in k for p in patterns)}

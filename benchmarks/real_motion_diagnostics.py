@@ -31,7 +31,7 @@ from handmotion.motion.datasets.trajectories import LEAP_VALIDATION_RECORDINGS
 from handmotion.runtime import shared_data_root
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from fit_variants import pick, replace_stage, with_residual  # noqa: E402
+from fit_variants import pick, replace_stage, residual_variants  # noqa: E402
 
 TUNING = ("grab__right_12", "gun__right_1")
 
@@ -56,13 +56,7 @@ def variants(method: str) -> dict[str, object]:
             replace_stage(base, "stage2", landmarks3d=1.5e5), gm_sigma_m=0.03)
         out["hmp with pose smoothness 1 (as the no-prior row)"] = replace_stage(base, "stage2", pose_smooth=1.0)
     if method in ("hmp", "pca"):
-        # the pose residual (shipped: size 10, velocity 3, with the 3D weight at 1e5; before: none, 3e5)
-        before = replace_stage(base, "stage2", landmarks3d=3e5)
-        out[f"{method} without the pose residual, 3D weight 3e5 (the default before the residual)"] = with_residual(before, 0.0, 0.0)
-        for w, ws in ((1.0, 0.0), (10.0, 0.0), (100.0, 0.0), (1.0, 0.1), (10.0, 0.1), (10.0, 0.3), (10.0, 1.0), (100.0, 1.0),
-                       (1.0, 1.0), (10.0, 3.0), (10.0, 10.0), (3.0, 3.0), (10.0, 30.0)):
-            out[f"{method} pose residual {w:g}, smoothness {ws:g}, 3D weight 3e5"] = with_residual(before, w, ws)
-        out[f"{method} pose residual 10, smoothness 10, 3D weight 1e5"] = with_residual(base, 10.0, 10.0)
+        out.update(residual_variants(base, f"{method} ", extra=((1.0, 0.0), (100.0, 0.0), (1.0, 0.1), (10.0, 0.1), (1.0, 1.0))))
     return out
 
 

@@ -37,7 +37,7 @@ from handmotion.rendered import FULL, evaluate_recording, fitted_joints
 from handmotion.runtime import shared_data_root
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from fit_variants import pick, replace_stage, with_residual  # noqa: E402
+from fit_variants import pick, replace_stage, residual_variants  # noqa: E402
 
 #: Seed offset of the tuning renders (the report split's is 700).
 SEED_OFFSET = 800
@@ -52,13 +52,7 @@ def variants() -> dict[str, object]:
     for w in (0.02, 0.2):
         out[f"2D weight {w:g}"] = replace_stage(base, "stage2", kp2d=w)
     out["3D weight 1e5, 2D weight 0.2"] = replace_stage(base, "stage2", landmarks3d=1e5, kp2d=0.2)
-    # the pose residual (shipped: size 10, velocity 3, with the 3D weight at 1e5; before: none, 3e5)
-    out["without the pose residual, 3D weight 3e5 (the default before the residual)"] = with_residual(
-        replace_stage(base, "stage2", landmarks3d=3e5), 0.0, 0.0)
-    for w, ws in ((10.0, 0.0), (10.0, 0.3), (10.0, 1.0), (100.0, 1.0), (10.0, 3.0), (10.0, 10.0), (3.0, 3.0), (10.0, 30.0)):
-        out[f"pose residual {w:g}, smoothness {ws:g}, 3D weight 3e5"] = with_residual(
-            replace_stage(base, "stage2", landmarks3d=3e5), w, ws)
-    out["pose residual 10, smoothness 10, 3D weight 1e5"] = with_residual(base, 10.0, 10.0)
+    out.update(residual_variants(base))
     return out
 
 

@@ -22,7 +22,7 @@ from handmotion.evaluate.video_protocol import REPORT_CLIPS, TUNE_CLIPS, VideoSe
 from handmotion.fit import preset
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from fit_variants import pick, replace_schedule, replace_stage, with_residual  # noqa: E402
+from fit_variants import pick, replace_schedule, replace_stage, residual_variants  # noqa: E402
 
 
 def variants() -> dict[str, object]:
@@ -37,13 +37,7 @@ def variants() -> dict[str, object]:
         replace_stage(base, None, transl_accel=0.0), lr_step=200, lr_gamma=0.7)
     out["learning rate halved every 25 iterations"] = replace_schedule(base, lr_step=25, lr_gamma=0.5)
     out["shipped default (acceleration 0.1, learning rate halved every 50 iterations, pose residual 10 / 3, 3D weight 1e5)"] = base
-    # the pose residual (shipped: size 10, velocity 3, with the 3D weight at 1e5; before: none, 3e5)
-    out["without the pose residual, 3D weight 3e5 (the default before the residual)"] = with_residual(
-        replace_stage(base, "stage2", landmarks3d=3e5), 0.0, 0.0)
-    for w, ws in ((10.0, 0.0), (10.0, 0.3), (10.0, 1.0), (100.0, 1.0), (10.0, 3.0), (10.0, 10.0), (3.0, 3.0), (10.0, 30.0)):
-        out[f"pose residual {w:g}, smoothness {ws:g}, 3D weight 3e5"] = with_residual(
-            replace_stage(base, "stage2", landmarks3d=3e5), w, ws)
-    out["pose residual 10, smoothness 10, 3D weight 1e5"] = with_residual(base, 10.0, 10.0)
+    out.update(residual_variants(base))
     return out
 
 
