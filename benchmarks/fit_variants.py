@@ -7,6 +7,8 @@ from __future__ import annotations
 import dataclasses
 from typing import Sequence, TypeVar
 
+from handmotion.fit.methods import without_residual
+
 T = TypeVar("T")
 
 
@@ -30,10 +32,10 @@ def with_residual(config, weight: float, smooth: float, stage: str = "stage2"):
     """``config`` whose ``stage`` frees the per-frame pose residual on the decoded pose,
     held by |r|^2 (``weight``) and its velocity (``smooth``); both 0 and no variable:
     without it."""
-    keep = bool(weight or smooth)
-    stages = tuple(dataclasses.replace(s, variables=tuple(v for v in s.variables if v != "pose_residual")
-                                       + (("pose_residual",) if keep else ())) if s.name == stage else s
-                   for s in config.stages)
+    if not (weight or smooth):
+        return dataclasses.replace(config, stages=tuple(without_residual(s) if s.name == stage else s for s in config.stages))
+    stages = tuple(dataclasses.replace(s, variables=without_residual(s).variables + ("pose_residual",)) if s.name == stage
+                   else s for s in config.stages)
     return replace_stage(dataclasses.replace(config, stages=stages), stage, residual=weight, residual_smooth=smooth)
 
 

@@ -40,9 +40,10 @@ def variants(method: str) -> dict[str, object]:
     """Name -> FitConfig for ``method`` (or a row name of the protocol for the references)."""
     base = preset("default", method=method)
     out = {f"{method} default": base, f"{method} without the 3D landmark term": replace_stage(base, "stage2", landmarks3d=0.0)}
-    if method in ("hmp", "pca"):
+    if method in ("hmp", "pca"):  # the clip priors
         out[f"{method} 0 iterations (prior's encode-decode of the init)"] = replace_stage(
             replace_stage(base, "stage1", iterations=0), "stage2", iterations=0)
+        out.update(residual_variants(base, f"{method} ", extra=((1.0, 0.0), (100.0, 0.0), (1.0, 0.1), (10.0, 0.1), (1.0, 1.0))))
     if method == "hmp":
         out["hmp without the 3D term, no 2D term in stage 2"] = replace_stage(base, "stage2", landmarks3d=0.0, kp2d=0.0)
         out["hmp without the 3D term, prior weight 0"] = replace_stage(base, "stage2", landmarks3d=0.0, prior=0.0)
@@ -55,8 +56,6 @@ def variants(method: str) -> dict[str, object]:
         out["hmp 3D scale 30 mm, weight 1.5e5"] = dataclasses.replace(
             replace_stage(base, "stage2", landmarks3d=1.5e5), gm_sigma_m=0.03)
         out["hmp with pose smoothness 1 (as the no-prior row)"] = replace_stage(base, "stage2", pose_smooth=1.0)
-    if method in ("hmp", "pca"):
-        out.update(residual_variants(base, f"{method} ", extra=((1.0, 0.0), (100.0, 0.0), (1.0, 0.1), (10.0, 0.1), (1.0, 1.0))))
     return out
 
 

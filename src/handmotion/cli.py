@@ -16,7 +16,14 @@ from typing import Any, Callable, NamedTuple, Optional
 
 import typer
 
-from handmotion.constants import CLIP_LENGTH, DEMO_SEED, EVAL_SEED_BASE, TRAJECTORY_CLIP_STRIDE, TTA_VIEWS
+from handmotion.constants import (
+    CLIP_LENGTH,
+    DEMO_SEED,
+    EVAL_SEED_BASE,
+    TRAJECTORY_CLIP_STRIDE,
+    TRAJECTORY_SPEEDS,
+    TTA_VIEWS,
+)
 from handmotion.errors import HandmotionError
 
 app = typer.Typer(add_completion=False, no_args_is_help=True, pretty_exceptions_enable=False,
@@ -255,7 +262,8 @@ def data_prepare(
     amass_subsets: str = typer.Option("GRAB,TCDHands,SAMP", help="Comma-separated AMASS sub-datasets (top-level folders)."),
     grab: Optional[Path] = typer.Option(None, help="GRAB folder of its own npz files."),
     trajectories: Optional[Path] = typer.Option(None, help="Folder of 21-joint trajectory npz files."),
-    trajectory_speeds: str = typer.Option("1", help="Comma-separated playback speeds the trajectories are cut at "
+    trajectory_speeds: str = typer.Option(",".join(f"{v:g}" for v in TRAJECTORY_SPEEDS),
+                                          help="Comma-separated playback speeds the trajectories are cut at "
                                           "(1 = as recorded, the shipped prior; 0.6 = slowed down)."),
     trajectory_stride: int = typer.Option(TRAJECTORY_CLIP_STRIDE, help="Frames between the starts of overlapping "
                                           "trajectory clips."),

@@ -13,6 +13,8 @@ CLIP_LENGTH = 128
 #: Prior training clips are cut from recorded joint trajectories every this many frames
 #: (overlapping: the recordings are short; motion/prepare.py).
 TRAJECTORY_CLIP_STRIDE = 32
+#: Playback speeds the trajectories are cut at by default (1 = as recorded; motion/prepare.py).
+TRAJECTORY_SPEEDS: tuple[float, ...] = (1.0,)
 
 #: Hand sides, as every container and model names them.
 SIDES: tuple[str, ...] = ("right", "left")

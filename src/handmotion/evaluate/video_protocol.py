@@ -135,8 +135,8 @@ def _fit_hands(tracks: Sequence[Track], times: np.ndarray, path: Path, config, m
     return hands, notes
 
 
-def run_clip(path: Path, config, models, prior, cache_dir: str | os.PathLike | None,
-             linker: Linker = _linker, progress: bool = False, tta_views: int | None = TTA_VIEWS) -> dict[str, Any]:
+def run_clip(path: Path, config, models, prior, cache_dir: str | os.PathLike | None, tta_views: int | None,
+             linker: Linker = _linker, progress: bool = False) -> dict[str, Any]:
     """Every score of one clip (``video_scores.score_clip``) plus what was run. ``linker``
     tracks the occluded clip (the reference always uses ``link_tracks``); ``tta_views``:
     the occluded clip's keypoint confidence (``video_clips.cached_detections``)."""
@@ -295,7 +295,7 @@ def run_video_protocol(
     clips = []
     for name in settings.clips:
         log.info("video protocol: %s", name)
-        clips.append(run_clip(paths[name], config, models, prior, cache_dir, linker, progress, settings.tta_views))
+        clips.append(run_clip(paths[name], config, models, prior, cache_dir, settings.tta_views, linker, progress))
     splits = {"report clips (held out)": [c for c in clips if c["clip"] in REPORT_CLIPS],
               "tuning clips": [c for c in clips if c["clip"] in TUNE_CLIPS]}
     report = {

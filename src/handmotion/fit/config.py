@@ -47,7 +47,7 @@ from __future__ import annotations
 import dataclasses
 from dataclasses import dataclass
 
-from handmotion.fit.methods import DEFAULT_METHOD, METHODS, apply_method, get_method
+from handmotion.fit.methods import DEFAULT_METHOD, METHODS, apply_method, get_method, without_residual
 
 #: Variables a stage may free.
 VARIABLES = ("global_orient", "transl", "betas", "latent", "pose_residual")
@@ -235,10 +235,7 @@ def without_pose_residual(config: FitConfig) -> FitConfig:
     what runs on evidence without 3D landmarks, where the residual, held only by the 2D
     term, would move the fingers in depth (the synthetic protocol's 2D-only stage 2: 2.9
     -> 10.6 mm PA-MPJPE with it, ``handmotion benchmark --quick``)."""
-    stages = tuple(dataclasses.replace(s, variables=tuple(v for v in s.variables if v != "pose_residual"),
-                                       weights=dataclasses.replace(s.weights, residual=0.0, residual_smooth=0.0))
-                   for s in config.stages)
-    return dataclasses.replace(config, stages=stages)
+    return dataclasses.replace(config, stages=tuple(without_residual(s) for s in config.stages))
 
 
 def config_to_dict(config: FitConfig) -> dict:

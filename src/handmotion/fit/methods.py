@@ -89,6 +89,13 @@ def get_method(name: str) -> Method:
     raise ValueError(f"unknown method {name!r}; choose from {METHODS}")
 
 
+def without_residual(stage):
+    """``stage`` (a ``StageConfig``) without the pose residual: neither the variable nor its
+    weights (``residual``, ``residual_smooth``)."""
+    return dataclasses.replace(stage, variables=tuple(v for v in stage.variables if v != "pose_residual"),
+                               weights=dataclasses.replace(stage.weights, residual=0.0, residual_smooth=0.0))
+
+
 def apply_method(stages: tuple, method: Method) -> tuple:
     """The stages (``StageConfig``s) that run for ``method``: selected by
     ``method.stages``, with the prior weight scaled, and the pose smoothness weight and
@@ -102,12 +109,9 @@ def apply_method(stages: tuple, method: Method) -> tuple:
         w = s.weights
         weights = dataclasses.replace(w, prior=w.prior * method.prior_weight_scale,
                                       pose_smooth=w.pose_smooth if method.pose_smoothness else 0.0)
-        variables = s.variables
-        if not method.pose_residual:
-            variables = tuple(v for v in variables if v != "pose_residual")
-            weights = dataclasses.replace(weights, residual=0.0, residual_smooth=0.0)
-        out.append(dataclasses.replace(s, variables=variables, weights=weights))
+        s = dataclasses.replace(s, weights=weights)
+        out.append(s if method.pose_residual else without_residual(s))
     return tuple(out)
 
 
-__all__ = ["Method", "METHOD_TABLE", "METHODS", "DEFAULT_METHOD", "get_method", "apply_method"]
+__all__ = ["Method", "METHOD_TABLE", "METHODS", "DEFAULT_METHOD", "get_method", "apply_method", "without_residual"]

@@ -3,7 +3,8 @@
 Variables (right hand, one track): per-frame global orientation (6D, as the
 authors' code) and translation, one ``betas`` per track, the prior's latent
 codes, one per window (fit/windows.py), and where a stage frees it a per-frame pose
-residual (axis-angle, (T, 15, 3), right-multiplied onto the decoded local pose). The loop runs ``config.stages`` as they are
+residual (axis-angle, (T, 15, 3), right-multiplied onto the decoded local pose). The
+loop runs ``config.stages`` as they are
 (``preset`` already applied the method's record, fit/methods.py) and never asks which
 method it is: a stage that frees ``latent`` decodes the local pose from the prior
 over the windows, stitched and interpolated from the prior's grid to the frame

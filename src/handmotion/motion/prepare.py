@@ -47,7 +47,7 @@ import torch
 from tqdm.auto import tqdm
 
 from handmotion import __version__
-from handmotion.constants import CLIP_LENGTH, EVAL_SEED_BASE, PRIOR_FPS, TRAJECTORY_CLIP_STRIDE
+from handmotion.constants import CLIP_LENGTH, EVAL_SEED_BASE, PRIOR_FPS, TRAJECTORY_CLIP_STRIDE, TRAJECTORY_SPEEDS
 from handmotion.geometry.rotations import axis_angle_to_rotmat, geodesic_distance
 from handmotion.hand.joints import HAND_POSE_JOINT_NAMES
 from handmotion.hand.mano import load_hand_model
@@ -63,7 +63,6 @@ from handmotion.provenance import command_line
 logger = logging.getLogger(__name__)
 
 TRAINING_SEEDS = range(0, 10**6)
-TRAJECTORY_SPEEDS = (1.0,)
 MOCAP_KINDS = ("amass", "grab")
 ZERO_GLOBAL_MOTION_KINDS = ("amass",)  # global_orient / transl are zeros for these (datasets.amass)
 
