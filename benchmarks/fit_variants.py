@@ -52,6 +52,9 @@ def residual_variants(base, prefix: str = "", extra: tuple = ()) -> dict:
     for w, ws in extra + RESIDUAL_WEIGHTS:
         out[f"{prefix}pose residual {w:g}, smoothness {ws:g}, 3D weight 3e5"] = with_residual(before, w, ws)
     out[f"{prefix}pose residual 10, smoothness 10, 3D weight 1e5"] = with_residual(base, 10.0, 10.0)
+    for w, ws in ((10.0, 3.0), (3.0, 3.0), (1.0, 1.0)):
+        out[f"{prefix}pose residual {w:g}, smoothness {ws:g}, 3D weight 1e5, interpolated over frames without evidence"] = (
+            dataclasses.replace(with_residual(base, w, ws), residual_gaps="interpolate"))
     return out
 
 

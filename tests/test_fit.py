@@ -240,3 +240,42 @@ def test_pose_residual_reaches_what_the_prior_does_not_decode(sim, model):
     assert free["landmarks3d"] < 0.5 * plain["landmarks3d"]
     assert heavy["residual"] < 0.05 * light["residual"]
     assert light["landmarks3d"] < heavy["landmarks3d"]
+
+
+def test_gap_bridge_maps_frames_without_evidence_onto_their_neighbours():
+    """Frames with evidence map onto themselves; a gap is linear between its two
+    neighbours; frames before the first or after the last evidence hold it."""
+    from handmotion.fit.optimize import _gap_bridge
+
+    i0, i1, alpha = _gap_bridge(torch.tensor([0, 1, 1, 0, 0, 0, 1, 0], dtype=torch.bool))
+    assert i0.tolist() == [1, 1, 2, 2, 2, 2, 6, 6] and i1.tolist() == [1, 1, 2, 6, 6, 6, 6, 6]
+    assert torch.allclose(alpha, torch.tensor([0.0, 0.0, 0.0, 0.25, 0.5, 0.75, 0.0, 0.0]))
+    assert _gap_bridge(torch.ones(5, dtype=torch.bool)) is None and _gap_bridge(torch.zeros(5, dtype=torch.bool)) is None
+
+
+@pytest.mark.parametrize("mode", ["free", "interpolate"])
+def test_pose_residual_over_frames_without_evidence(sim, model, mode):
+    """``residual_gaps="interpolate"``: on the frames without evidence the applied residual
+    is the linear blend of the nearest frames with evidence, whatever the variable holds
+    there; ``"free"``: the variable itself."""
+    from handmotion.fit.evidence import Evidence
+    from handmotion.fit.optimize import _Problem
+    from handmotion.prior import load_prior
+
+    obs = sim.observations.replace(landmarks3d=sim.joints_cam.numpy().copy())
+    evidence = Evidence.from_observations(obs)
+    assert (~sim.present).any()  # the simulated track has a gap
+    config = dataclasses.replace(preset("default"), residual_gaps=mode)
+    problem = _Problem(evidence, initialize(evidence, model), model, load_prior("default"), config, torch.float32)
+    r = torch.randn_like(problem.vars["pose_residual"])
+    with torch.no_grad():
+        problem.vars["pose_residual"].copy_(r)
+    applied = problem.residual()
+    has = evidence.confidence.sum(-1) > 0
+    assert torch.equal(applied[has], r[has])
+    gap = torch.nonzero(~has).flatten()
+    f = int(gap[len(gap) // 2])
+    before, after = int(torch.nonzero(has[:f]).max()), f + int(torch.nonzero(has[f:]).min())
+    a = (f - before) / (after - before)
+    expected = (1 - a) * r[before] + a * r[after] if mode == "interpolate" else r[f]
+    assert torch.allclose(applied[f], expected)

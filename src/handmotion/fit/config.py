@@ -111,11 +111,14 @@ class FitConfig:
     seed: int = 0
     preset: str = "custom"
     shape_prior_centre: str = "zero"  # "zero" (the paper: |betas|^2) or "init" (|betas - initial betas|^2)
+    residual_gaps: str = "free"  # pose residual on frames without evidence: "free" (a variable) or "interpolate" (linear between)
     num_threads: int | None = 1  # intra-op threads while fitting (handmotion/runtime.py); None: torch's setting
 
     def __post_init__(self) -> None:
         if self.shape_prior_centre not in ("zero", "init"):
             raise ValueError(f"shape_prior_centre must be 'zero' or 'init', got {self.shape_prior_centre!r}")
+        if self.residual_gaps not in ("free", "interpolate"):
+            raise ValueError(f"residual_gaps must be 'free' or 'interpolate', got {self.residual_gaps!r}")
         if self.method not in METHODS:
             raise ValueError(f"method must be one of {METHODS}, got {self.method!r}")
         if self.overlap < 0:

@@ -94,6 +94,8 @@ class _Problem:
         if any("pose_residual" in s.variables for s in config.stages):
             # a per-frame correction (axis-angle, right-multiplied) of the decoded local pose
             self.vars["pose_residual"] = torch.zeros_like(m.hand_pose).requires_grad_(True)
+            self.residual_bridge = (_gap_bridge(self.confidence.sum(-1) > 0)
+                                    if config.residual_gaps == "interpolate" else None)
         if self.uses_prior:
             if prior is None:
                 raise ValueError(f"method {config.method!r} frees the latent: it needs a motion prior")
@@ -134,8 +136,18 @@ class _Problem:
             return self.pose_init
         pose = self.decoded_pose()
         if "pose_residual" in stage.variables:
-            pose = pose @ axis_angle_to_rotmat(self.vars["pose_residual"])
+            pose = pose @ axis_angle_to_rotmat(self.residual())
         return pose
+
+    def residual(self) -> torch.Tensor:
+        """(T, 15, 3) axis-angle pose residual as applied: the variable on frames with
+        evidence; on frames without, linear between the nearest frames with evidence
+        (held past the first and last) where ``config.residual_gaps`` is "interpolate"."""
+        r = self.vars["pose_residual"]
+        if self.residual_bridge is None:
+            return r
+        i0, i1, alpha = self.residual_bridge
+        return r[i0] * (1 - alpha)[:, None, None] + r[i1] * alpha[:, None, None]
 
     def current(self, stage: StageConfig) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor]:
         orient = rot6d_to_rotmat(self.vars["global_orient"])
@@ -172,7 +184,7 @@ class _Problem:
         if w.prior and "latent" in stage.variables:
             out["prior"] = self.prior.latent_nll(self.vars["latent"]).mean()
         if "pose_residual" in stage.variables:
-            r = self.vars["pose_residual"]
+            r = self.residual()
             if w.residual:
                 out["residual"] = losses.pose_residual_loss(r)
             if w.residual_smooth:
@@ -188,6 +200,24 @@ class _Problem:
         with torch.no_grad():
             for k, v in state.items():
                 self.vars[k].copy_(v)
+
+
+def _gap_bridge(has_evidence: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor] | None:
+    """For (T,) bool ``has_evidence``: per frame the indices of the nearest frames with
+    evidence before and after (long (T,) each) and the linear weight of the later one
+    ((T,) float, in [0, 1]); frames with evidence map onto themselves. None where every
+    frame or no frame has evidence."""
+    idx = torch.nonzero(has_evidence).flatten()
+    if len(idx) in (0, len(has_evidence)):
+        return None
+    t = torch.arange(len(has_evidence), device=has_evidence.device)
+    after = torch.searchsorted(idx, t).clamp(max=len(idx) - 1)
+    before = (after - (idx[after] > t).long()).clamp(min=0)
+    i0, i1 = idx[before], idx[after]
+    span = (i1 - i0).clamp(min=1)
+    alpha = ((t - i0).clamp(min=0) / span).clamp(0, 1)
+    alpha = torch.where(i1 == i0, torch.zeros_like(alpha), alpha)
+    return i0, i1, alpha
 
 
 def _weighted_total(terms: dict[str, torch.Tensor], stage: StageConfig) -> torch.Tensor:
