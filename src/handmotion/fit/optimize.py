@@ -14,7 +14,8 @@ per-frame priors (gmm, none) have the pose itself as their latent; a nonzero
 
 Frames and joints without evidence carry zero confidence, so the 2D term gives
 them no gradient; the orientation/translation data terms only count frames with
-an initial estimate. What fills the gaps is the prior (or smoothness).
+an initial estimate. What fills the gaps is the prior (or smoothness), and where
+``config.residual_gaps`` is "interpolate" the pose residual of the frames either side.
 """
 
 from __future__ import annotations
