@@ -126,3 +126,24 @@ def test_quick_video_protocol_on_a_shared_clip(shared_data, request) -> None:
     # 0.10 / 0.06 before and after them, docs/benchmarks.md); a lost hand is far above 2x
     assert summary["covered_fit"] < 2.0 * summary["covered_interp"]
     assert summary["flexion_correlation_mean"] > 0.6
+
+
+def test_a_bridged_hand_beside_its_unseen_hand_is_not_a_double() -> None:
+    """Hands pressed together: the clean clip loses hand 1 on frames 5-24, where hand 1's
+    fitted track bridges its gap right beside hand 0. The track still belongs to hand 1
+    (its detections follow it) and those frames are not double (hand 1 may be there,
+    unseen); the frames where the clean clip shows hand 1 elsewhere are."""
+    centers0 = [(200, 200)] * N
+    centers1 = [(230, 200)] * 5 + [(600, 200)] * 20 + [(230, 200)] * 5
+    seen1 = np.ones(N, dtype=bool)
+    seen1[5:25] = False
+    refs = [ref_hand(centers0), ref_hand(centers1, seen1, seed=1)]
+    kp_b = refs[1].keypoints2d_px.copy()
+    kp_b[5:25] = refs[0].keypoints2d_px[5:25]  # bridged onto hand 0
+    fb = fit_hand(kp_b)
+    fb.detected[5:25] = False
+    s = score_clip(refs, [fit_hand(refs[0].keypoints2d_px.copy()), fb], {})
+    assert s["identity"] == [0, 1] and s["tracks_per_hand"] == [1, 1]
+    assert s["double_frames"] == 0 and s["phantom_frames"] == 0
+    seen = score_clip([refs[0], ref_hand(centers1, seed=1)], [fit_hand(refs[0].keypoints2d_px.copy()), fb], {})
+    assert seen["identity"] == [0, 1] and seen["double_frames"] == 20 and seen["phantom_frames"] == 20

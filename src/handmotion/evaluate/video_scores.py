@@ -12,7 +12,9 @@ error is the mean over the 21 keypoints of the pixel distance, over the hand siz
 Definitions (constants below):
 
 - A fitted hand's *identity* is the physical hand it sits on (mean keypoint error
-  under ``ASSIGN_RADIUS``) on most of its open frames; None if it sits on none.
+  under ``ASSIGN_RADIUS``) on most of the open frames where its track has a detection
+  (the hand its detections follow; bridged frames vote only for a track with no
+  detection on an open frame); None if it sits on none.
 - A reference keypoint is *hidden* when it lies inside the painted occluder; a hand's
   frame is *covered* when at least half its keypoints are hidden, *open* when none is.
 - *covered error*: on the covered frames of each hand, the fitted hand of that identity
@@ -32,6 +34,9 @@ Definitions (constants below):
 - *tracks per hand*: fitted tracks of each identity; tracks with no identity count
   separately.
 - *double frames*: frames where two fitted hands sit (within ``ASSIGN_RADIUS``) on one hand.
+  A fitted hand sitting on another hand than its identity, on a frame where the clean
+  clip has no detection of its own hand, is not counted there: it may be on its own
+  hidden hand (hands pressed together), as for phantom frames.
 - *phantom frames*: outside the occluder's window, frames where a fitted hand is drawn
   with no identity, or more than ``PHANTOM_RADIUS`` from its identity's reference
   detection in that frame (a bridged gap drawn where the hand is not). Frames of a
@@ -151,9 +156,10 @@ def score_clip(refs: list[RefHand], fits: list[FitHand], boxes: dict[int, tuple[
             if errs and min(errs) < ASSIGN_RADIUS:
                 on[k, f] = int(np.argmin(errs))
     identity = []
+    any_open = np.any(open_, axis=0) if open_ else np.zeros(n, dtype=bool)
     for k, fh in enumerate(fits):
-        votes = [on[k, f] for f in range(n) if fh.drawn[f] and any(o[f] for o in open_)]
-        votes = [v for v in votes if v >= 0]
+        # which hand the track's own detections follow; bridged frames only where it has none open
+        votes = [v for v in on[k, fh.detected & any_open] if v >= 0] or [v for v in on[k, fh.drawn & any_open] if v >= 0]
         identity.append(int(np.bincount(votes).argmax()) if votes else None)
 
     covered_fit, covered_interp, covered_own, covered_missing = [], [], [], 0
@@ -193,7 +199,13 @@ def score_clip(refs: list[RefHand], fits: list[FitHand], boxes: dict[int, tuple[
             flex_ref.append(flexion(ref.landmarks3d[has3d]))
 
     tracks_per_hand = [sum(identity[k] == p for k in range(len(fits))) for p in range(len(refs))]
-    double = int(sum(np.bincount(on[:, f][on[:, f] >= 0], minlength=1).max(initial=0) >= 2 for f in range(n)))
+    # a fitted hand on another hand than its own, while the clean clip does not show its own, may
+    # sit on its hidden hand (hands pressed together): not counted, as for phantom frames
+    counted = on.copy()
+    for k, p in enumerate(identity):
+        if p is not None:
+            counted[k, (on[k] != p) & ~refs[p].present] = -1
+    double = int(sum(np.bincount(counted[:, f][counted[:, f] >= 0], minlength=1).max(initial=0) >= 2 for f in range(n)))
     phantom = 0
     for k, fh in enumerate(fits):
         for f in np.flatnonzero(fh.drawn):
