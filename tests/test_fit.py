@@ -242,31 +242,21 @@ def test_pose_residual_reaches_what_the_prior_does_not_decode(sim, model):
     assert light["landmarks3d"] < heavy["landmarks3d"]
 
 
-def test_gap_bridge_maps_frames_without_evidence_onto_their_neighbours():
-    """Frames with evidence map onto themselves; a gap is linear between its two
-    neighbours; frames before the first or after the last evidence hold it."""
-    from handmotion.fit.optimize import _gap_bridge
-
-    i0, i1, alpha = _gap_bridge(torch.tensor([0, 1, 1, 0, 0, 0, 1, 0], dtype=torch.bool))
-    assert i0.tolist() == [1, 1, 2, 2, 2, 2, 6, 6] and i1.tolist() == [1, 1, 2, 6, 6, 6, 6, 6]
-    assert torch.allclose(alpha, torch.tensor([0.0, 0.0, 0.0, 0.25, 0.5, 0.75, 0.0, 0.0]))
-    assert _gap_bridge(torch.ones(5, dtype=torch.bool)) is None and _gap_bridge(torch.zeros(5, dtype=torch.bool)) is None
-
-
-@pytest.mark.parametrize("mode", ["free", "interpolate"])
-def test_pose_residual_over_frames_without_evidence(sim, model, mode):
-    """``residual_gaps="interpolate"``: on the frames without evidence the applied residual
-    is the linear blend of the nearest frames with evidence, whatever the variable holds
-    there; ``"free"``: the variable itself."""
+def _problem_on_a_gap(sim, model, config):
+    """The optimiser's problem for ``sim`` with exact 3D landmarks (the track has a gap)."""
     from handmotion.fit.evidence import Evidence
     from handmotion.fit.optimize import _Problem
     from handmotion.prior import load_prior
 
-    obs = sim.observations.replace(landmarks3d=sim.joints_cam.numpy().copy())
-    evidence = Evidence.from_observations(obs)
-    assert (~sim.present).any()  # the simulated track has a gap
-    config = dataclasses.replace(preset("default"), residual_gaps=mode)
-    problem = _Problem(evidence, initialize(evidence, model), model, load_prior("default"), config, torch.float32)
+    evidence = Evidence.from_observations(sim.observations.replace(landmarks3d=sim.joints_cam.numpy().copy()))
+    assert (~sim.present).any()
+    return _Problem(evidence, initialize(evidence, model), model, load_prior("default"), config, torch.float32), evidence
+
+
+def test_pose_residual_is_linear_over_frames_without_evidence(sim, model):
+    """On the frames without evidence the applied residual is the linear blend (in time)
+    of the nearest frames with evidence, whatever the variable holds there."""
+    problem, evidence = _problem_on_a_gap(sim, model, preset("default"))
     r = torch.randn_like(problem.vars["pose_residual"])
     with torch.no_grad():
         problem.vars["pose_residual"].copy_(r)
@@ -276,6 +266,23 @@ def test_pose_residual_over_frames_without_evidence(sim, model, mode):
     gap = torch.nonzero(~has).flatten()
     f = int(gap[len(gap) // 2])
     before, after = int(torch.nonzero(has[:f]).max()), f + int(torch.nonzero(has[f:]).min())
-    a = (f - before) / (after - before)
-    expected = (1 - a) * r[before] + a * r[after] if mode == "interpolate" else r[f]
-    assert torch.allclose(applied[f], expected)
+    t = evidence.times_s
+    a = float((t[f] - t[before]) / (t[after] - t[before]))
+    assert torch.allclose(applied[f], (1 - a) * r[before] + a * r[after], atol=1e-6)
+
+
+def test_gap_pose_slerp_returns_slerp_between_the_fitted_poses(sim, model):
+    """``gap_pose="slerp"``: the returned local pose of frames without evidence is SLERP
+    between the fitted poses either side, the frames with evidence are the fit's own;
+    "fitted" returns what the prior decoded there, which is not that."""
+    from handmotion.fit.evidence import Evidence
+    from handmotion.geometry.interpolate import fill_gaps_axis_angle
+
+    obs = sim.observations.replace(landmarks3d=sim.joints_cam.numpy().copy())
+    has = torch.as_tensor(obs.confidence).sum(-1) > 0
+    fitted, slerped = (fit(obs, config=dataclasses.replace(quick("hmp", (5, 10)), gap_pose=g), model=model).motion.hand_pose
+                       for g in ("fitted", "slerp"))
+    assert torch.allclose(slerped[has], fitted[has])
+    times = Evidence.from_observations(obs).times_s
+    assert torch.allclose(slerped, fill_gaps_axis_angle(fitted, has, times), atol=1e-5)
+    assert (slerped[~has] - fitted[~has]).abs().max() > 1e-3

@@ -30,8 +30,8 @@ acceleration (``DEFAULT_TRANSL_ACCEL_WEIGHT``; not in the paper) and halve the l
 rate every 50 iterations (``DEFAULT_LR_STEP``), which stop the per-frame translation
 jittering; and (issue 12) stage 2 of the clip priors (VAE, PCA) frees a per-frame pose
 residual on the decoded pose, held by its size and its velocity (``DEFAULT_RESIDUAL_WEIGHT``),
-so that the fit can keep real motion the prior does not reproduce (linear over frames
-without evidence: ``RESIDUAL_GAPS``), with the 3D landmark weight lowered to 1e5 (``fit``
+so that the fit can keep real motion the prior does not reproduce (linear in time over
+frames without evidence), with the 3D landmark weight lowered to 1e5 (``fit``
 drops the residual where the evidence has no 3D landmarks: ``without_pose_residual``).
 Iterations 100 + 150: as accurate as 150 + 250 and 400 + 400 on the measured sequences, and
 inside the 10 s budget for 300 frames (docs/fitting.md).
@@ -96,15 +96,12 @@ class StageConfig:
             raise ValueError(f"stage {self.name!r}: iterations must be >= 0 and lr > 0")
 
 
-#: The pose residual (``pose_residual``) on frames without evidence (no confident keypoint):
-#: "interpolate" (the default; issue 12): linear between the nearest frames with evidence
-#: and held past the first and last, so a gap carries its neighbours' correction;
-#: "free": a variable per frame like the others, which only the size and velocity terms
-#: hold there, so it shrinks towards zero inside a gap (the decoded pose alone). On the
-#: real-motion training split "interpolate" fills gaps at 12.66 mm against 12.91 (all
-#: frames 9.35 against 9.45) and ties on the rendered and video tuning splits
-#: (docs/benchmarks.md "Pose residual over gaps").
-RESIDUAL_GAPS = ("interpolate", "free")
+#: The returned local pose on frames without evidence (no confident keypoint) of a fit
+#: that frees the latent: "fitted" (what the stages produced there: the prior's decoded
+#: pose, or the smoothed pose of the per-frame priors; the paper) or "slerp" (SLERP in time
+#: between the fitted poses of the nearest frames with evidence, held past the first and
+#: last). ``default`` and ``fast`` use ``DEFAULT_GAP_POSE``.
+GAP_POSES = ("fitted", "slerp")
 
 
 @dataclass(frozen=True)
@@ -123,14 +120,14 @@ class FitConfig:
     seed: int = 0
     preset: str = "custom"
     shape_prior_centre: str = "zero"  # "zero" (the paper: |betas|^2) or "init" (|betas - initial betas|^2)
-    residual_gaps: str = "interpolate"  # the pose residual on frames without evidence: RESIDUAL_GAPS
+    gap_pose: str = "fitted"  # the local pose returned on frames without evidence: GAP_POSES
     num_threads: int | None = 1  # intra-op threads while fitting (handmotion/runtime.py); None: torch's setting
 
     def __post_init__(self) -> None:
         if self.shape_prior_centre not in ("zero", "init"):
             raise ValueError(f"shape_prior_centre must be 'zero' or 'init', got {self.shape_prior_centre!r}")
-        if self.residual_gaps not in RESIDUAL_GAPS:
-            raise ValueError(f"residual_gaps must be one of {RESIDUAL_GAPS}, got {self.residual_gaps!r}")
+        if self.gap_pose not in GAP_POSES:
+            raise ValueError(f"gap_pose must be one of {GAP_POSES}, got {self.gap_pose!r}")
         if self.method not in METHODS:
             raise ValueError(f"method must be one of {METHODS}, got {self.method!r}")
         if self.overlap < 0:

@@ -14,8 +14,9 @@ per-frame priors (gmm, none) have the pose itself as their latent; a nonzero
 
 Frames and joints without evidence carry zero confidence, so the 2D term gives
 them no gradient; the orientation/translation data terms only count frames with
-an initial estimate. What fills the gaps is the prior (or smoothness), and where
-``config.residual_gaps`` is "interpolate" the pose residual of the frames either side.
+an initial estimate. What fills the gaps is the prior (or smoothness), with the pose
+residual of the frames either side; where ``config.gap_pose`` is "slerp" the returned
+local pose of those frames is instead SLERP between the fitted poses either side.
 """
 
 from __future__ import annotations
@@ -36,7 +37,14 @@ from handmotion.fit.config import FitConfig, StageConfig
 from handmotion.fit.evidence import Evidence
 from handmotion.fit.init import Initialization
 from handmotion.fit.windows import WindowLayout, make_layout, split_windows, stitch_rotmats
-from handmotion.geometry.interpolate import resample_times, slerp_axis_angle, slerp_rotmat, uniform_grid
+from handmotion.geometry.interpolate import (
+    fill_gaps_axis_angle,
+    fill_gaps_linear,
+    resample_times,
+    slerp_axis_angle,
+    slerp_rotmat,
+    uniform_grid,
+)
 from handmotion.geometry.rotations import (
     axis_angle_to_rotmat,
     rot6d_to_rotmat,
@@ -78,6 +86,9 @@ class _Problem:
         self.K, self.keypoints, self.confidence = ev.K, ev.keypoints2d_px, ev.confidence
         self.landmarks3d = ev.landmarks3d  # (T, 21, 3) metres or None
         self.rate = ev.frame_rate.to(dtype)  # (T-1,) 1/s between consecutive frames
+        # (T,) frames with evidence (a confident keypoint); the others are gaps
+        self.has_evidence = self.confidence.sum(-1) > 0
+        self.bridged = bool(self.has_evidence.any()) and not bool(self.has_evidence.all())
         m = init.motion.to(dtype, self.device)
         self.init_present = init.present.to(self.device)
         self.orient_init = axis_angle_to_rotmat(m.global_orient)
@@ -95,8 +106,6 @@ class _Problem:
         if any("pose_residual" in s.variables for s in config.stages):
             # a per-frame correction (axis-angle, right-multiplied) of the decoded local pose
             self.vars["pose_residual"] = torch.zeros_like(m.hand_pose).requires_grad_(True)
-            self.residual_bridge = (_gap_bridge(self.confidence.sum(-1) > 0)
-                                    if config.residual_gaps == "interpolate" else None)
         if self.uses_prior:
             if prior is None:
                 raise ValueError(f"method {config.method!r} frees the latent: it needs a motion prior")
@@ -142,13 +151,15 @@ class _Problem:
 
     def residual(self) -> torch.Tensor:
         """(T, 15, 3) axis-angle pose residual as applied: the variable on frames with
-        evidence; on frames without, linear between the nearest frames with evidence
-        (held past the first and last) where ``config.residual_gaps`` is "interpolate"."""
+        evidence, linear in time between the nearest of them on the frames without (held
+        past the first and last), so a gap carries its neighbours' correction."""
         r = self.vars["pose_residual"]
-        if self.residual_bridge is None:
-            return r
-        i0, i1, alpha = self.residual_bridge
-        return r[i0] * (1 - alpha)[:, None, None] + r[i1] * alpha[:, None, None]
+        return fill_gaps_linear(r, self.has_evidence, self.times_s.to(r.device)) if self.bridged else r
+
+    def fill_gap_pose(self, pose_aa: torch.Tensor) -> torch.Tensor:
+        """(T, 15, 3) axis-angle local pose with the frames without evidence replaced by
+        SLERP in time between the nearest frames with evidence (``gap_pose`` "slerp")."""
+        return fill_gaps_axis_angle(pose_aa, self.has_evidence, self.times_s.to(pose_aa.device)) if self.bridged else pose_aa
 
     def current(self, stage: StageConfig) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor]:
         orient = rot6d_to_rotmat(self.vars["global_orient"])
@@ -201,24 +212,6 @@ class _Problem:
         with torch.no_grad():
             for k, v in state.items():
                 self.vars[k].copy_(v)
-
-
-def _gap_bridge(has_evidence: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor] | None:
-    """For (T,) bool ``has_evidence``: per frame the indices of the nearest frames with
-    evidence before and after (long (T,) each) and the linear weight of the later one
-    ((T,) float, in [0, 1]); frames with evidence map onto themselves. None where every
-    frame or no frame has evidence."""
-    idx = torch.nonzero(has_evidence).flatten()
-    if len(idx) in (0, len(has_evidence)):
-        return None
-    t = torch.arange(len(has_evidence), device=has_evidence.device)
-    after = torch.searchsorted(idx, t).clamp(max=len(idx) - 1)
-    before = (after - (idx[after] > t).long()).clamp(min=0)
-    i0, i1 = idx[before], idx[after]
-    span = (i1 - i0).clamp(min=1)
-    alpha = ((t - i0).clamp(min=0) / span).clamp(0, 1)
-    alpha = torch.where(i1 == i0, torch.zeros_like(alpha), alpha)
-    return i0, i1, alpha
 
 
 def _weighted_total(terms: dict[str, torch.Tensor], stage: StageConfig) -> torch.Tensor:
@@ -306,9 +299,12 @@ def run_stages(
             transl, betas = problem.transl_init, problem.vars["betas"]
         else:
             orient, pose, transl, betas = problem.current(last)
+        pose_aa = rotmat_to_axis_angle(pose).detach()
+        if last is not None and "latent" in last.variables and config.gap_pose == "slerp":
+            pose_aa = problem.fill_gap_pose(pose_aa)
         params = {
             "global_orient": rotmat_to_axis_angle(orient).detach(),
-            "hand_pose": rotmat_to_axis_angle(pose).detach(),
+            "hand_pose": pose_aa,
             "transl": transl.detach().clone(),
             "betas": betas.detach().clone(),
         }
