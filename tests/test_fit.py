@@ -286,3 +286,4 @@ def test_gap_pose_slerp_returns_slerp_between_the_fitted_poses(sim, model):
     times = Evidence.from_observations(obs).times_s
     assert torch.allclose(slerped, fill_gaps_axis_angle(fitted, has, times), atol=1e-5)
     assert (slerped[~has] - fitted[~has]).abs().max() > 1e-3
+    assert preset("default").gap_pose == preset("fast").gap_pose == "slerp" and preset("paper").gap_pose == "fitted"

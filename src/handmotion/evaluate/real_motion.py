@@ -21,7 +21,8 @@ The per-frame initialisation is the product's own path (``hm.fit``: landmarks ->
 translation from the 2D keypoints, fit/init.py), never ground truth plus noise.
 
 Rows (``ROWS``): raw landmarks, their linear interpolation over gaps, the fit's methods
-(per-frame IK, SLERP, no prior, PCA, GMM, stage 1, stage 2) and the IK floor (the
+(per-frame IK, SLERP, no prior, PCA, GMM, stage 1, stage 2), stage 2 with the prior's
+own pose in the gaps (``PRIOR_GAPS_ROW``) and the IK floor (the
 clean recorded joints through IK: what the built-in hand can represent). Metrics:
 PA-MPJPE on all frames and inside the gaps, RA-ACC (mm/frame^2), and per-finger
 flexion correlation with the ground truth (``finger_flexion``).
@@ -70,10 +71,12 @@ ROWS: tuple[tuple[str, str], ...] = (
     ("gmm", "GMM prior"),
     ("stage1", "stage 1 (orient, transl, shape)"),
     ("hmp", "stage 2 (HMP)"),
+    ("hmp-prior-gaps", "stage 2 (HMP), the prior's pose in gaps (the paper's)"),
     ("ik-floor", "IK floor (clean recorded joints through IK)"),
 )
-#: Rows that are methods of ``hm.fit``.
-FIT_ROWS: tuple[str, ...] = ("per-frame", "slerp", "no-prior", "pca", "gmm", "stage1", "hmp")
+#: Stage 2 with the local pose of the frames without evidence as the prior decodes it
+#: (``FitConfig.gap_pose`` "fitted", the paper's) instead of the preset's SLERP.
+PRIOR_GAPS_ROW = "hmp-prior-gaps"
 #: Rows that fit the local pose (the fixed-point test applies to them).
 POSE_FIT_ROWS: tuple[str, ...] = ("no-prior", "pca", "gmm", "hmp")
 #: Rows with no answer on frames without a detection: evaluated on detected frames only.
@@ -276,8 +279,11 @@ def predict(row: str, seq: RealSequence, model, preset: str, priors: dict[str, A
         return ik_floor(seq, model), {}
     from handmotion.fit import fit, preset as fit_preset
 
-    config = fit_preset(preset, method=row, seed=seed)
-    result = fit(seq.observations, prior=priors.get(row), config=config, model=model)
+    method = "hmp" if row == PRIOR_GAPS_ROW else row
+    config = fit_preset(preset, method=method, seed=seed)
+    if row == PRIOR_GAPS_ROW:
+        config = dataclasses.replace(config, gap_pose="fitted")
+    result = fit(seq.observations, prior=priors.get(method), config=config, model=model)
     with torch.no_grad():
         joints = result.motion.joints(model).to(torch.float64)
     return joints, {"init_present": result.init.present, "stages": {s.name: s.final for s in result.stages}}

@@ -32,7 +32,9 @@ jittering; and (issue 12) stage 2 of the clip priors (VAE, PCA) frees a per-fram
 residual on the decoded pose, held by its size and its velocity (``DEFAULT_RESIDUAL_WEIGHT``),
 so that the fit can keep real motion the prior does not reproduce (linear in time over
 frames without evidence), with the 3D landmark weight lowered to 1e5 (``fit``
-drops the residual where the evidence has no 3D landmarks: ``without_pose_residual``).
+drops the residual where the evidence has no 3D landmarks: ``without_pose_residual``); and
+(issue 12) the local pose returned on frames without evidence is SLERP between the fitted
+poses either side (``DEFAULT_GAP_POSE``), not the prior's decode.
 Iterations 100 + 150: as accurate as 150 + 250 and 400 + 400 on the measured sequences, and
 inside the 10 s budget for 300 frames (docs/fitting.md).
 
@@ -100,7 +102,7 @@ class StageConfig:
 #: that frees the latent: "fitted" (what the stages produced there: the prior's decoded
 #: pose, or the smoothed pose of the per-frame priors; the paper) or "slerp" (SLERP in time
 #: between the fitted poses of the nearest frames with evidence, held past the first and
-#: last). ``default`` and ``fast`` use ``DEFAULT_GAP_POSE``.
+#: last). ``paper`` uses "fitted", ``default`` and ``fast`` ``DEFAULT_GAP_POSE``.
 GAP_POSES = ("fitted", "slerp")
 
 
@@ -207,6 +209,16 @@ DEFAULT_LR_STEP = 50
 DEFAULT_LR_GAMMA = 0.5
 
 
+#: The local pose ``default`` and ``fast`` return on frames without evidence
+#: (``GAP_POSES``; issue 12): SLERP between the fitted poses either side. On unseen real
+#: motion the prior's own completion of a gap is worse than that; even on the recordings
+#: it was trained on (real-motion training split, the protocol's simulated detector:
+#: inside gaps 11.69 mm against 12.66 for the decoded pose, all frames 9.04 against 9.35;
+#: rendered tuning split, occluded frames of all tracks 18.77 against 19.18;
+#: docs/benchmarks.md "The pose over gaps").
+DEFAULT_GAP_POSE = "slerp"
+
+
 def default_stages(iterations: tuple[int, int] = DEFAULT_ITERATIONS) -> tuple[StageConfig, StageConfig]:
     """The ``default`` preset's stages: the paper's, with the measured changes of the
     module docstring."""
@@ -239,7 +251,7 @@ def preset(name: str = "default", method: str = DEFAULT_METHOD, seed: int = 0,
         stages = default_stages(iterations or (DEFAULT_ITERATIONS if name == "default" else FAST_ITERATIONS))
         centre = "init"
     return FitConfig(stages=apply_method(stages, record), method=method, seed=seed, preset=name,
-                     shape_prior_centre=centre)
+                     shape_prior_centre=centre, gap_pose="fitted" if name == "paper" else DEFAULT_GAP_POSE)
 
 
 def without_pose_residual(config: FitConfig) -> FitConfig:
