@@ -119,3 +119,18 @@ def test_fixed_point_exact_evidence_keeps_the_initialisation(shared_data):
     got = rm.evaluate_rows(seqs, list(rm.POSE_FIT_ROWS), model, preset="fast")
     for row in rm.POSE_FIT_ROWS:
         assert got[row]["metrics"]["PA-MPJPE"] <= init + 0.5, (row, got[row]["metrics"]["PA-MPJPE"], init)
+
+
+def test_prior_gaps_row_differs_from_stage_2_only_in_the_gaps(shared_data):
+    """The row of the prior's own gap pose is stage 2 with ``gap_pose="fitted"``: the same
+    joints on every frame with evidence, other joints inside the gap."""
+    from handmotion.hand import load_hand_model
+
+    model = load_hand_model("openhand", side="right")
+    seq = rm.real_sequences(_leap(shared_data), ["pinch__right_31"], sim=rm.DetectorSim(), max_seconds=2.0)[0]
+    assert seq.gap.any()
+    slerped, _ = rm.predict("hmp", seq, model, "fast", {})
+    decoded, _ = rm.predict(rm.PRIOR_GAPS_ROW, seq, model, "fast", {})
+    gap = torch.as_tensor(seq.gap)
+    assert torch.allclose(slerped[~gap], decoded[~gap], atol=1e-6)
+    assert (slerped[gap] - decoded[gap]).abs().max() > 1e-4
