@@ -56,6 +56,8 @@ def variants(method: str) -> dict[str, object]:
         out["hmp 3D scale 30 mm, weight 1.5e5"] = dataclasses.replace(
             replace_stage(base, "stage2", landmarks3d=1.5e5), gm_sigma_m=0.03)
         out["hmp with pose smoothness 1 (as the no-prior row)"] = replace_stage(base, "stage2", pose_smooth=1.0)
+        for w in (0.02, 0.2, 0.5):
+            out[f"hmp 2D weight {w:g} in stage 2"] = replace_stage(base, "stage2", kp2d=w)
     return out
 
 
