@@ -58,9 +58,6 @@ def residual_variants(base, prefix: str = "", extra: tuple = ()) -> dict:
     out[f"{prefix}gap pose: SLERP between the fitted poses either side of each gap"] = (
         dataclasses.replace(base, gap_pose="slerp"))
     out[f"{prefix}gap pose: the fitted pose (decoded by the prior, the paper's)"] = dataclasses.replace(base, gap_pose="fitted")
-    for c in (0.05, 0.1, 0.2):
-        out[f"{prefix}gap pose: SLERP, bridging frames of mean confidence below {c:g}"] = (
-            dataclasses.replace(base, gap_pose="slerp", gap_min_confidence=c))
     return out
 
 

@@ -123,7 +123,6 @@ class FitConfig:
     preset: str = "custom"
     shape_prior_centre: str = "zero"  # "zero" (the paper: |betas|^2) or "init" (|betas - initial betas|^2)
     gap_pose: str = "fitted"  # the local pose returned on frames without evidence: GAP_POSES
-    gap_min_confidence: float = 0.0  # with gap_pose "slerp": frames of lower mean keypoint confidence are bridged too
     num_threads: int | None = 1  # intra-op threads while fitting (handmotion/runtime.py); None: torch's setting
 
     def __post_init__(self) -> None:
@@ -131,8 +130,6 @@ class FitConfig:
             raise ValueError(f"shape_prior_centre must be 'zero' or 'init', got {self.shape_prior_centre!r}")
         if self.gap_pose not in GAP_POSES:
             raise ValueError(f"gap_pose must be one of {GAP_POSES}, got {self.gap_pose!r}")
-        if not 0.0 <= self.gap_min_confidence < 1.0:
-            raise ValueError(f"gap_min_confidence must be in [0, 1), got {self.gap_min_confidence}")
         if self.method not in METHODS:
             raise ValueError(f"method must be one of {METHODS}, got {self.method!r}")
         if self.overlap < 0:

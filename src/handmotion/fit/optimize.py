@@ -157,13 +157,9 @@ class _Problem:
         return fill_gaps_linear(r, self.has_evidence, self.times_s.to(r.device)) if self.bridged else r
 
     def fill_gap_pose(self, pose_aa: torch.Tensor) -> torch.Tensor:
-        """(T, 15, 3) axis-angle local pose with the frames without evidence, or whose mean
-        keypoint confidence is below ``config.gap_min_confidence``, replaced by SLERP in
-        time between the nearest other frames (``gap_pose`` "slerp")."""
-        anchors = self.has_evidence & (self.confidence.mean(-1) >= self.config.gap_min_confidence)
-        if not bool(anchors.any()) or bool(anchors.all()):
-            return pose_aa
-        return fill_gaps_axis_angle(pose_aa, anchors, self.times_s.to(pose_aa.device))
+        """(T, 15, 3) axis-angle local pose with the frames without evidence replaced by
+        SLERP in time between the nearest frames with evidence (``gap_pose`` "slerp")."""
+        return fill_gaps_axis_angle(pose_aa, self.has_evidence, self.times_s.to(pose_aa.device)) if self.bridged else pose_aa
 
     def current(self, stage: StageConfig) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor]:
         orient = rot6d_to_rotmat(self.vars["global_orient"])
