@@ -46,8 +46,8 @@ RESIDUAL_WEIGHTS = ((10.0, 0.0), (10.0, 0.3), (10.0, 1.0), (100.0, 1.0), (10.0, 
 def residual_variants(base, prefix: str = "", extra: tuple = ()) -> dict:
     """The pose residual's variants of the shipped ``base`` (size 10, velocity 3, 3D weight
     1e5): the default before it (none, 3D 3e5), ``RESIDUAL_WEIGHTS`` and ``extra`` on the 3D
-    weight 3e5, velocity 10 and lighter residuals on 1e5, and the two poses returned over
-    gaps (``FitConfig.gap_pose``); names start with ``prefix``."""
+    weight 3e5, velocity 10 and lighter residuals on 1e5, and the prior's decode over gaps
+    (``FitConfig.gap_pose`` "fitted"; the base returns SLERP); names start with ``prefix``."""
     before = replace_stage(base, "stage2", landmarks3d=3e5)
     out = {f"{prefix}without the pose residual, 3D weight 3e5 (the default before the residual)": with_residual(before, 0.0, 0.0)}
     for w, ws in extra + RESIDUAL_WEIGHTS:
@@ -55,8 +55,6 @@ def residual_variants(base, prefix: str = "", extra: tuple = ()) -> dict:
     out[f"{prefix}pose residual 10, smoothness 10, 3D weight 1e5"] = with_residual(base, 10.0, 10.0)
     for w, ws in ((3.0, 3.0), (1.0, 1.0)):
         out[f"{prefix}pose residual {w:g}, smoothness {ws:g}, 3D weight 1e5"] = with_residual(base, w, ws)
-    out[f"{prefix}gap pose: SLERP between the fitted poses either side of each gap"] = (
-        dataclasses.replace(base, gap_pose="slerp"))
     out[f"{prefix}gap pose: the fitted pose (decoded by the prior, the paper's)"] = dataclasses.replace(base, gap_pose="fitted")
     return out
 

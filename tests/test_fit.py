@@ -242,21 +242,16 @@ def test_pose_residual_reaches_what_the_prior_does_not_decode(sim, model):
     assert light["landmarks3d"] < heavy["landmarks3d"]
 
 
-def _problem_on_a_gap(sim, model, config):
-    """The optimiser's problem for ``sim`` with exact 3D landmarks (the track has a gap)."""
+def test_pose_residual_is_linear_over_frames_without_evidence(sim, model):
+    """On the frames without evidence the applied residual is the linear blend (in time)
+    of the nearest frames with evidence, whatever the variable holds there."""
     from handmotion.fit.evidence import Evidence
     from handmotion.fit.optimize import _Problem
     from handmotion.prior import load_prior
 
     evidence = Evidence.from_observations(sim.observations.replace(landmarks3d=sim.joints_cam.numpy().copy()))
-    assert (~sim.present).any()
-    return _Problem(evidence, initialize(evidence, model), model, load_prior("default"), config, torch.float32), evidence
-
-
-def test_pose_residual_is_linear_over_frames_without_evidence(sim, model):
-    """On the frames without evidence the applied residual is the linear blend (in time)
-    of the nearest frames with evidence, whatever the variable holds there."""
-    problem, evidence = _problem_on_a_gap(sim, model, preset("default"))
+    assert (~sim.present).any()  # the simulated track has a gap
+    problem = _Problem(evidence, initialize(evidence, model), model, load_prior("default"), preset("default"), torch.float32)
     r = torch.randn_like(problem.vars["pose_residual"])
     with torch.no_grad():
         problem.vars["pose_residual"].copy_(r)

@@ -11,6 +11,7 @@ from handmotion.geometry import (
     axis_angle_to_rotmat,
     fill_gaps_axis_angle,
     fill_gaps_linear,
+    gap_neighbours,
     geodesic_distance,
     resample_times,
     slerp_axis_angle,
@@ -141,6 +142,19 @@ def test_fill_gaps_linear_uses_time_stamps():
     values = torch.tensor([0.0, -1.0, 10.0], dtype=F64)
     out = fill_gaps_linear(values, torch.tensor([True, False, True]), times=times)
     torch.testing.assert_close(out, torch.tensor([0.0, 9.0, 10.0], dtype=F64), atol=1e-12, rtol=0)
+
+
+def test_precomputed_gap_neighbours_give_the_same_fill():
+    """``gap_neighbours`` computed once and passed in fills exactly as the times do."""
+    g = torch.Generator().manual_seed(5)
+    times = torch.tensor([0.0, 0.1, 0.35, 0.4, 1.0, 1.2], dtype=F64)
+    valid = torch.tensor([False, True, False, False, True, False])
+    prev, nxt, alpha = gap_neighbours(valid, times)
+    assert prev.tolist() == [1, 1, 1, 1, 4, 4] and nxt.tolist() == [1, 1, 4, 4, 4, 4]
+    torch.testing.assert_close(alpha[2], torch.tensor(0.25 / 0.9, dtype=F64))
+    rot, vec = torch.randn(6, 15, 3, generator=g, dtype=F64), torch.randn(6, 4, generator=g, dtype=F64)
+    assert torch.equal(fill_gaps_axis_angle(rot, valid, neighbours=(prev, nxt, alpha)), fill_gaps_axis_angle(rot, valid, times))
+    assert torch.equal(fill_gaps_linear(vec, valid, neighbours=(prev, nxt, alpha)), fill_gaps_linear(vec, valid, times))
 
 
 # ---------------------------------------------------------------- resampling

@@ -77,6 +77,8 @@ ROWS: tuple[tuple[str, str], ...] = (
 #: Stage 2 with the local pose of the frames without evidence as the prior decodes it
 #: (``FitConfig.gap_pose`` "fitted", the paper's) instead of the preset's SLERP.
 PRIOR_GAPS_ROW = "hmp-prior-gaps"
+#: Rows that fit a method with other FitConfig fields than its preset's: row -> (method, fields).
+CONFIG_ROWS: dict[str, tuple[str, dict[str, Any]]] = {PRIOR_GAPS_ROW: ("hmp", {"gap_pose": "fitted"})}
 #: Rows that fit the local pose (the fixed-point test applies to them).
 POSE_FIT_ROWS: tuple[str, ...] = ("no-prior", "pca", "gmm", "hmp")
 #: Rows with no answer on frames without a detection: evaluated on detected frames only.
@@ -279,10 +281,8 @@ def predict(row: str, seq: RealSequence, model, preset: str, priors: dict[str, A
         return ik_floor(seq, model), {}
     from handmotion.fit import fit, preset as fit_preset
 
-    method = "hmp" if row == PRIOR_GAPS_ROW else row
-    config = fit_preset(preset, method=method, seed=seed)
-    if row == PRIOR_GAPS_ROW:
-        config = dataclasses.replace(config, gap_pose="fitted")
+    method, fields = CONFIG_ROWS.get(row, (row, {}))
+    config = dataclasses.replace(fit_preset(preset, method=method, seed=seed), **fields)
     result = fit(seq.observations, prior=priors.get(method), config=config, model=model)
     with torch.no_grad():
         joints = result.motion.joints(model).to(torch.float64)

@@ -40,6 +40,7 @@ from handmotion.fit.windows import WindowLayout, make_layout, split_windows, sti
 from handmotion.geometry.interpolate import (
     fill_gaps_axis_angle,
     fill_gaps_linear,
+    gap_neighbours,
     resample_times,
     slerp_axis_angle,
     slerp_rotmat,
@@ -86,9 +87,11 @@ class _Problem:
         self.K, self.keypoints, self.confidence = ev.K, ev.keypoints2d_px, ev.confidence
         self.landmarks3d = ev.landmarks3d  # (T, 21, 3) metres or None
         self.rate = ev.frame_rate.to(dtype)  # (T-1,) 1/s between consecutive frames
-        # (T,) frames with evidence (a confident keypoint); the others are gaps
+        # (T,) frames with evidence (a confident keypoint); the others are gaps, bridged by
+        # their neighbours (None: no gap, or no evidence at all)
         self.has_evidence = self.confidence.sum(-1) > 0
-        self.bridged = bool(self.has_evidence.any()) and not bool(self.has_evidence.all())
+        bridged = bool(self.has_evidence.any()) and not bool(self.has_evidence.all())
+        self.gap_neighbours = gap_neighbours(self.has_evidence, self.times_s.to(self.device)) if bridged else None
         m = init.motion.to(dtype, self.device)
         self.init_present = init.present.to(self.device)
         self.orient_init = axis_angle_to_rotmat(m.global_orient)
@@ -142,6 +145,7 @@ class _Problem:
 
     # --- objective ---------------------------------------------------------------------------
     def pose(self, stage: StageConfig) -> torch.Tensor:
+        """(T, 15, 3, 3) local pose of ``stage``."""
         if "latent" not in stage.variables:
             return self.pose_init
         pose = self.decoded_pose()
@@ -154,12 +158,16 @@ class _Problem:
         evidence, linear in time between the nearest of them on the frames without (held
         past the first and last), so a gap carries its neighbours' correction."""
         r = self.vars["pose_residual"]
-        return fill_gaps_linear(r, self.has_evidence, self.times_s.to(r.device)) if self.bridged else r
+        if self.gap_neighbours is None:
+            return r
+        return fill_gaps_linear(r, self.has_evidence, neighbours=self.gap_neighbours)
 
     def fill_gap_pose(self, pose_aa: torch.Tensor) -> torch.Tensor:
         """(T, 15, 3) axis-angle local pose with the frames without evidence replaced by
         SLERP in time between the nearest frames with evidence (``gap_pose`` "slerp")."""
-        return fill_gaps_axis_angle(pose_aa, self.has_evidence, self.times_s.to(pose_aa.device)) if self.bridged else pose_aa
+        if self.gap_neighbours is None:
+            return pose_aa
+        return fill_gaps_axis_angle(pose_aa, self.has_evidence, neighbours=self.gap_neighbours)
 
     def current(self, stage: StageConfig) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor]:
         orient = rot6d_to_rotmat(self.vars["global_orient"])

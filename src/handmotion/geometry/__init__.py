@@ -12,6 +12,7 @@ from handmotion.geometry.checks import check_shape
 from handmotion.geometry.interpolate import (
     fill_gaps_axis_angle,
     fill_gaps_linear,
+    gap_neighbours,
     resample_times,
     slerp_axis_angle,
 )

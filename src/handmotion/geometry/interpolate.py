@@ -30,8 +30,15 @@ def slerp_axis_angle(aa0: torch.Tensor, aa1: torch.Tensor, alpha: torch.Tensor) 
     return rotmat_to_axis_angle(slerp_rotmat(axis_angle_to_rotmat(aa0), axis_angle_to_rotmat(aa1), alpha))
 
 
-def _neighbours(valid: torch.Tensor, times: torch.Tensor | None) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
-    """For each frame: index of the previous and next valid frame and the fraction between them."""
+Neighbours = tuple[torch.Tensor, torch.Tensor, torch.Tensor]
+
+
+def gap_neighbours(valid: torch.Tensor, times: torch.Tensor | None = None) -> Neighbours:
+    """For (T,) bool ``valid`` and optional (T,) ``times`` (default: frame indices), per
+    frame the index of the previous and of the next valid frame ((T,) long each; a valid
+    frame is its own) and the fraction of the way between them ((T,) in [0, 1], by time).
+    What the ``fill_gaps_*`` functions interpolate with; computed once, it can be passed
+    to them for a mask that does not change."""
     check_shape(valid, ("T",), "valid")
     T = valid.shape[0]
     if not bool(valid.any()):
@@ -49,23 +56,27 @@ def _neighbours(valid: torch.Tensor, times: torch.Tensor | None) -> tuple[torch.
     return prev, nxt, alpha.clamp(0.0, 1.0)
 
 
-def fill_gaps_axis_angle(rotations: torch.Tensor, valid: torch.Tensor, times: torch.Tensor | None = None) -> torch.Tensor:
+def fill_gaps_axis_angle(rotations: torch.Tensor, valid: torch.Tensor, times: torch.Tensor | None = None,
+                         neighbours: Neighbours | None = None) -> torch.Tensor:
     """SLERP over invalid frames of (T, ..., 3) axis-angle rotations; ``times`` (T,)
-    optional time stamps (default: frame indices). Valid frames are returned unchanged."""
+    optional time stamps (default: frame indices), or ``neighbours`` from
+    ``gap_neighbours(valid, times)``. Valid frames are returned unchanged."""
     if rotations.dim() < 2 or rotations.shape[0] != valid.shape[0] or rotations.shape[-1] != 3:
         raise ValueError(f"rotations: expected shape ({valid.shape[0]}, ..., 3), got {tuple(rotations.shape)}")
-    prev, nxt, alpha = _neighbours(valid, times)
+    prev, nxt, alpha = gap_neighbours(valid, times) if neighbours is None else neighbours
     extra = rotations.dim() - 2
     a = alpha.to(rotations.dtype).reshape(-1, *([1] * extra)).expand(rotations.shape[:-1])
     out = slerp_axis_angle(rotations[prev], rotations[nxt], a)
     return torch.where(valid.reshape(-1, *([1] * (extra + 1))), rotations, out)
 
 
-def fill_gaps_linear(values: torch.Tensor, valid: torch.Tensor, times: torch.Tensor | None = None) -> torch.Tensor:
-    """Linear interpolation over invalid frames of (T, ...) values; holds at the ends."""
+def fill_gaps_linear(values: torch.Tensor, valid: torch.Tensor, times: torch.Tensor | None = None,
+                     neighbours: Neighbours | None = None) -> torch.Tensor:
+    """Linear interpolation over invalid frames of (T, ...) values; holds at the ends.
+    ``times`` or ``neighbours`` as for ``fill_gaps_axis_angle``."""
     if values.shape[0] != valid.shape[0]:
         raise ValueError(f"values: expected {valid.shape[0]} frames, got shape {tuple(values.shape)}")
-    prev, nxt, alpha = _neighbours(valid, times)
+    prev, nxt, alpha = gap_neighbours(valid, times) if neighbours is None else neighbours
     a = alpha.to(values.dtype).reshape(-1, *([1] * (values.dim() - 1)))
     out = (1.0 - a) * values[prev] + a * values[nxt]
     return torch.where(valid.reshape(-1, *([1] * (values.dim() - 1))), values, out)
