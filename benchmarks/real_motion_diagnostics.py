@@ -10,6 +10,8 @@ fit; printed: PA-MPJPE (all frames, inside gaps) and RA-ACC against the recorded
         --names grab__right_12 flapping__left_23                               # the protocol's detector
     PYTHONPATH=src python benchmarks/real_motion_diagnostics.py --noisy --seconds 4 --training-split \\
         --methods hmp --variants "scale" "default" "smoothness"               # the 3D term's scale
+    PYTHONPATH=src python benchmarks/real_motion_diagnostics.py --noisy exact-2d --seconds 4 \\
+        --training-split --methods hmp --variants "hmp default"               # one error source removed
 """
 
 from __future__ import annotations
@@ -34,6 +36,14 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 from fit_variants import pick, replace_stage, residual_variants  # noqa: E402
 
 TUNING = ("grab__right_12", "gun__right_1")
+
+#: ``--noisy`` detectors: the protocol's, and the protocol's with one source of error removed.
+DETECTORS = {
+    "protocol": rm.DetectorSim(),
+    "exact-2d": dataclasses.replace(rm.DetectorSim(), kp_noise_px=0.0, joint_dropout=0.0),
+    "exact-3d": dataclasses.replace(rm.DetectorSim(), landmark_noise_m=0.0, landmark_corr_noise_m=0.0),
+    "no-correlated-3d": dataclasses.replace(rm.DetectorSim(), landmark_corr_noise_m=0.0),
+}
 
 
 def variants(method: str) -> dict[str, object]:
@@ -65,7 +75,8 @@ def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--seconds", type=float, default=1.5, help="crop of each recording")
     ap.add_argument("--names", nargs="*", default=list(TUNING))
-    ap.add_argument("--noisy", action="store_true", help="the protocol's detector instead of exact evidence")
+    ap.add_argument("--noisy", nargs="?", const="protocol", choices=sorted(DETECTORS), default=None,
+                    help="a simulated detector (DETECTORS; alone: the protocol's) instead of exact evidence")
     ap.add_argument("--methods", nargs="*", default=["hmp", "pca", "gmm", "no-prior"])
     ap.add_argument("--training-split", action="store_true",
                     help="every recording outside LEAP_VALIDATION_RECORDINGS instead of --names")
@@ -77,9 +88,9 @@ def main() -> None:
     if set(args.names) & set(LEAP_VALIDATION_RECORDINGS):
         raise SystemExit("tune on the training split only (not LEAP_VALIDATION_RECORDINGS)")
     model = load_hand_model("openhand", side="right")
-    sim = rm.DetectorSim() if args.noisy else rm.EXACT
+    sim = DETECTORS[args.noisy] if args.noisy else rm.EXACT
     seqs = rm.real_sequences(shared_data_root() / "real_motion" / "leap", args.names, sim=sim, max_seconds=args.seconds)
-    print(f"{'exact' if not args.noisy else 'detector'} evidence, {args.names}, first {args.seconds} s")
+    print(f"{f'detector {args.noisy!r}' if args.noisy else 'exact'} evidence, {args.names}, first {args.seconds} s")
 
     def show(name, m, seconds):
         fmt = lambda v: "  -  " if v is None or not math.isfinite(v) else f"{v:6.2f}"  # noqa: E731
