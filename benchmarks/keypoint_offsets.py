@@ -1,0 +1,177 @@
+"""Calibrated keypoint offsets, tried (issue 12, "keypoint definitions"): does the fit gain
+when the hand model's keypoints are moved to where a detector puts them?
+
+A keypoint's offset is a constant vector (metres) in the frame of the bone that ends at it
+(the global rotation of its parent joint; the palm for the wrist, the MCPs and the thumb
+CMC), added to the model's joint or fingertip vertex wherever the fitter poses joints.
+Calibrated on one half of a tuning split and scored on the other half, both ways round
+(two-fold cross-validation; the reporting splits are not used):
+
+- **Leap** (the real-motion protocol's detector): the training-split recordings, offsets
+  from IK on the recorded joints (mean residual in the bone frames); scored with the
+  protocol's simulated detector (first 4 s, ``default`` preset), the fitted keypoints
+  with the offsets against the recorded joints (the ground truth's own definition).
+- **MediaPipe** (the product's detector): the rendered protocol's tuning split (the cache
+  of ``rendered_tuning.py``, tracks fitted as right hands), offsets by least squares on
+  MediaPipe's 2D keypoints against the rendered joints projected (their 3D world landmarks
+  are off by centimetres in scale and depth); scored as that protocol does: the fitted
+  skeleton (no offsets) against the rendered joints.
+
+    PYTHONPATH=src python benchmarks/rendered_tuning.py --variants none   # fills the cache once
+    PYTHONPATH=src python benchmarks/keypoint_offsets.py
+"""
+
+from __future__ import annotations
+
+import argparse
+import copy
+import pickle
+from pathlib import Path
+
+import torch
+
+from handmotion.evaluate import real_motion as rm
+from handmotion.evaluate.rows import pooled_joint_metrics
+from handmotion.fit import fit, preset
+from handmotion.geometry.rotations import axis_angle_to_rotmat
+from handmotion.hand import load_hand_model
+from handmotion.hand.layer import HandModel
+from handmotion.hand.lbs import forward_kinematics
+from handmotion.motion.datasets.trajectories import LEAP_VALIDATION_RECORDINGS
+from handmotion.motion.ik import fit_ik
+from handmotion.prior import load_prior
+from handmotion.rendered import fitted_joints
+from handmotion.runtime import shared_data_root
+
+
+def bone_of_keypoint(model: HandModel) -> torch.Tensor:
+    """(21,) per OpenPose keypoint the MANO joint whose global rotation carries its offset:
+    the parent keypoint's joint (the root for the wrist)."""
+    parent = {0: 0}
+    for chain in rm.FINGER_CHAINS.values():
+        for a, b in zip((0,) + chain[:-1], chain):
+            parent[b] = a
+    index = model.openpose_index.tolist()
+    return torch.tensor([index[parent[k]] for k in range(21)])
+
+
+class OffsetHand(HandModel):
+    """A HandModel whose posed keypoints carry ``keypoint_offsets`` (21, 3) in their bones'
+    frames (``bone_of_keypoint``); built by ``with_offsets``."""
+
+    def joints_from_rotmats(self, rotmats, betas, transl=None):
+        joints = super().joints_from_rotmats(rotmats, betas, transl)
+        _, G = forward_kinematics(self.rest_joints(betas.to(rotmats.dtype)), rotmats, self._parents)
+        return joints + torch.einsum("...kij,kj->...ki", G[..., self.bones, :, :], self.keypoint_offsets.to(joints))
+
+
+def with_offsets(model: HandModel, offsets: torch.Tensor) -> OffsetHand:
+    out = copy.deepcopy(model)
+    out.__class__ = OffsetHand
+    out.bones, out.keypoint_offsets = bone_of_keypoint(model), offsets
+    return out
+
+
+def bone_rotations(model: HandModel, motion) -> torch.Tensor:
+    """(T, 21, 3, 3) the global rotation of each keypoint's bone for a Motion."""
+    local = axis_angle_to_rotmat(torch.cat([motion.global_orient[:, None], motion.hand_pose], 1).to(torch.float64))
+    _, G = forward_kinematics(model.rest_joints(motion.betas.to(torch.float64)), local, model._parents)
+    return G[:, bone_of_keypoint(model)]
+
+
+def leap_offsets(model: HandModel, folder: Path, names: list[str]) -> torch.Tensor:
+    """(21, 3) mean of the recorded-minus-IK residual in the bones' frames (wrist: 0, it is
+    Leap's palm centre and masked)."""
+    local = []
+    for name in names:
+        traj = rm.load_recording(folder / f"{name}.npz")
+        ik = fit_ik(traj.joints, model, joint_weights=traj.joint_mask.to(torch.float64))
+        with torch.no_grad():
+            res = traj.joints - ik.motion.joints(model).to(torch.float64)
+            local.append(torch.einsum("tkji,tkj->tki", bone_rotations(model, ik.motion), res))
+    out = torch.cat(local).mean(0)
+    out[0] = 0.0
+    return out
+
+
+def mediapipe_offsets(model: HandModel, recs: list[dict]) -> torch.Tensor:
+    """(21, 3) least-squares offsets that move the rendered joints' projections onto
+    MediaPipe's 2D keypoints (confidence-weighted, linearised projection)."""
+    AtA, Atb = torch.zeros(21, 3, 3, dtype=torch.float64), torch.zeros(21, 3, dtype=torch.float64)
+    for r in recs:
+        gt, obs = r["gt"].to(torch.float64), r["obs"]
+        ik = fit_ik(gt, model)
+        G = bone_rotations(model, ik.motion)
+        K = torch.as_tensor(obs.K, dtype=torch.float64)
+        x, y, z = gt.unbind(-1)
+        proj = torch.stack([K[0, 0] * x / z + K[0, 2], K[1, 1] * y / z + K[1, 2]], -1)
+        jac = torch.zeros(*gt.shape[:-1], 2, 3, dtype=torch.float64)
+        jac[..., 0, 0], jac[..., 0, 2] = K[0, 0] / z, -K[0, 0] * x / z**2
+        jac[..., 1, 1], jac[..., 1, 2] = K[1, 1] / z, -K[1, 1] * y / z**2
+        A = jac @ G
+        w = torch.as_tensor(obs.confidence, dtype=torch.float64)[..., None, None]
+        res = torch.as_tensor(obs.keypoints2d_px, dtype=torch.float64) - proj
+        AtA += (w * A.transpose(-1, -2) @ A).sum(0)
+        Atb += (w[..., 0] * (A.transpose(-1, -2) @ res[..., None])[..., 0]).sum(0)
+    return torch.linalg.solve(AtA, Atb)
+
+
+def leap_fold(model, folder, calib: list[str], test: list[str], config) -> dict[str, float]:
+    seqs = rm.real_sequences(folder, test, sim=rm.DetectorSim(), max_seconds=4.0)
+    every = [torch.ones(s.gt_joints.shape[0], dtype=torch.bool) for s in seqs]
+    out = {}
+    for label, m in (("model keypoints", model), ("Leap offsets", with_offsets(model, leap_offsets(model, folder, calib)))):
+        floor = rm.evaluate_rows(seqs, ["ik-floor"], m)["ik-floor"]["metrics"]["PA-MPJPE"]
+        preds = []
+        for s in seqs:
+            with torch.no_grad():
+                preds.append(fit(s.observations, config=config, model=m).motion.joints(m).to(torch.float64))
+        metrics = rm._metrics(preds, seqs, every)
+        out[label] = (floor, metrics["PA-MPJPE"], metrics["PA-MPJPE gaps"])
+    return out
+
+
+def mediapipe_fold(model, prior, calib: list[dict], test: list[dict], config) -> dict[str, float]:
+    out = {}
+    for label, m in (("model keypoints", model), ("MediaPipe offsets", with_offsets(model, mediapipe_offsets(model, calib)))):
+        preds = [fitted_joints(fit(r["obs"], prior=prior, config=config, model=m), model)["fit"] for r in test]
+        gts, occ = [r["gt"] for r in test], [r["occluded"] for r in test]
+        out[label] = (pooled_joint_metrics(preds, gts, [torch.ones_like(o) for o in occ])["PA-MPJPE"],
+                      pooled_joint_metrics(preds, gts, occ)["PA-MPJPE"])
+    return out
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--cache", type=Path, default=Path("out/cache/rendered_tuning"), help="rendered_tuning.py's cache")
+    ap.add_argument("--only", choices=("leap", "mediapipe"), default=None)
+    args = ap.parse_args()
+    torch.manual_seed(0)
+    model, config = load_hand_model("openhand", side="right"), preset("default")
+    folder = shared_data_root() / "real_motion" / "leap"
+    if args.only != "mediapipe":
+        names = sorted(p.stem for p in folder.glob("*.npz") if p.stem not in LEAP_VALIDATION_RECORDINGS)
+        halves = (names[0::2], names[1::2])
+        print("Leap, training split halves", halves, "\n")
+        print("| calibrated on -> scored on | keypoints | IK floor (mm) | stage 2 PA-MPJPE (mm) | in gaps (mm) |\n"
+              "| --- | --- | ---: | ---: | ---: |")
+        for a, b in ((0, 1), (1, 0)):
+            for label, (floor, pa, gaps) in leap_fold(model, folder, halves[a], halves[b], config).items():
+                print(f"| half {a + 1} -> half {b + 1} | {label} | {floor:.2f} | {pa:.2f} | {gaps:.2f} |", flush=True)
+    if args.only != "leap":
+        recs = [pickle.loads(p.read_bytes()) for p in sorted(args.cache.glob("*.pkl"))]
+        recs = [r for r in recs if r["obs"].side == "right" and r["name"] not in LEAP_VALIDATION_RECORDINGS]
+        if not recs:
+            raise SystemExit(f"no rendered tuning detections in {args.cache}: run benchmarks/rendered_tuning.py first")
+        halves = (recs[0::2], recs[1::2])
+        print("\nMediaPipe, rendered tuning split (right-fitted tracks) halves",
+              tuple([r["name"] for r in h] for h in halves), "\n")
+        print("| calibrated on -> scored on | keypoints | fit PA-MPJPE (mm) | occluded (mm) |\n| --- | --- | ---: | ---: |")
+        prior = load_prior("default")
+        for a, b in ((0, 1), (1, 0)):
+            for label, (pa, occ) in mediapipe_fold(model, prior, halves[a], halves[b], config).items():
+                print(f"| half {a + 1} -> half {b + 1} | {label} | {pa:.2f} | {occ:.2f} |", flush=True)
+
+
+if __name__ == "__main__":
+    main()
