@@ -124,8 +124,9 @@ def leap_fold(model, folder, calib: list[str], test: list[str], config) -> dict[
         floor = rm.evaluate_rows(seqs, ["ik-floor"], m)["ik-floor"]["metrics"]["PA-MPJPE"]
         preds = []
         for s in seqs:
+            motion = fit(s.observations, config=config, model=m).motion
             with torch.no_grad():
-                preds.append(fit(s.observations, config=config, model=m).motion.joints(m).to(torch.float64))
+                preds.append(motion.joints(m).to(torch.float64))
         metrics = rm._metrics(preds, seqs, every)
         out[label] = (floor, metrics["PA-MPJPE"], metrics["PA-MPJPE gaps"])
     return out
