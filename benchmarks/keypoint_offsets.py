@@ -33,8 +33,10 @@ import torch
 from handmotion.evaluate import real_motion as rm
 from handmotion.evaluate.rows import pooled_joint_metrics
 from handmotion.fit import fit, preset
+from handmotion.geometry.camera import project_points
 from handmotion.geometry.rotations import axis_angle_to_rotmat
 from handmotion.hand import load_hand_model
+from handmotion.hand.joints import MANO_JOINT_NAMES, MANO_PARENTS, OPENPOSE_JOINT_NAMES
 from handmotion.hand.layer import HandModel
 from handmotion.hand.lbs import forward_kinematics
 from handmotion.motion.datasets.trajectories import LEAP_VALIDATION_RECORDINGS
@@ -44,31 +46,36 @@ from handmotion.rendered import fitted_joints
 from handmotion.runtime import shared_data_root
 
 
-def bone_of_keypoint(model: HandModel) -> torch.Tensor:
-    """(21,) per OpenPose keypoint the MANO joint whose global rotation carries its offset:
-    the parent keypoint's joint (the root for the wrist)."""
-    parent = {0: 0}
-    for chain in rm.FINGER_CHAINS.values():
-        for a, b in zip((0,) + chain[:-1], chain):
-            parent[b] = a
-    index = model.openpose_index.tolist()
-    return torch.tensor([index[parent[k]] for k in range(21)])
+def _bone_joint(name: str) -> int:
+    """The MANO joint (index into MANO_JOINT_NAMES) whose global rotation carries the offset
+    of keypoint ``name``: the joint that rotates the bone ending at it (the root for the
+    wrist, the finger's third joint for a tip)."""
+    if name.endswith("_tip"):
+        return MANO_JOINT_NAMES.index(name[: -len("_tip")] + "3")
+    return max(MANO_PARENTS[MANO_JOINT_NAMES.index(name)], 0)
+
+
+#: (21,) per OpenPose keypoint, the MANO joint that carries its offset (``_bone_joint``).
+BONES = torch.tensor([_bone_joint(n) for n in OPENPOSE_JOINT_NAMES])
 
 
 class OffsetHand(HandModel):
-    """A HandModel whose posed keypoints carry ``keypoint_offsets`` (21, 3) in their bones'
-    frames (``bone_of_keypoint``); built by ``with_offsets``."""
+    """A HandModel whose posed keypoints (..., 21, 3) carry ``keypoint_offsets`` (21, 3,
+    metres) in their bones' frames (``BONES``); built by ``with_offsets``. The forward
+    kinematics runs a second time for the bones' rotations: this is a diagnostic, not the
+    fitter's path."""
 
     def joints_from_rotmats(self, rotmats, betas, transl=None):
         joints = super().joints_from_rotmats(rotmats, betas, transl)
         _, G = forward_kinematics(self.rest_joints(betas.to(rotmats.dtype)), rotmats, self._parents)
-        return joints + torch.einsum("...kij,kj->...ki", G[..., self.bones, :, :], self.keypoint_offsets.to(joints))
+        return joints + torch.einsum("...kij,kj->...ki", G[..., BONES, :, :], self.keypoint_offsets.to(joints))
 
 
 def with_offsets(model: HandModel, offsets: torch.Tensor) -> OffsetHand:
+    """A copy of ``model`` whose keypoints carry ``offsets`` (21, 3, metres)."""
     out = copy.deepcopy(model)
     out.__class__ = OffsetHand
-    out.bones, out.keypoint_offsets = bone_of_keypoint(model), offsets
+    out.keypoint_offsets = offsets
     return out
 
 
@@ -76,7 +83,7 @@ def bone_rotations(model: HandModel, motion) -> torch.Tensor:
     """(T, 21, 3, 3) the global rotation of each keypoint's bone for a Motion."""
     local = axis_angle_to_rotmat(torch.cat([motion.global_orient[:, None], motion.hand_pose], 1).to(torch.float64))
     _, G = forward_kinematics(model.rest_joints(motion.betas.to(torch.float64)), local, model._parents)
-    return G[:, bone_of_keypoint(model)]
+    return G[:, BONES]
 
 
 def leap_offsets(model: HandModel, folder: Path, names: list[str]) -> torch.Tensor:
@@ -104,19 +111,20 @@ def mediapipe_offsets(model: HandModel, recs: list[dict]) -> torch.Tensor:
         G = bone_rotations(model, ik.motion)
         K = torch.as_tensor(obs.K, dtype=torch.float64)
         x, y, z = gt.unbind(-1)
-        proj = torch.stack([K[0, 0] * x / z + K[0, 2], K[1, 1] * y / z + K[1, 2]], -1)
-        jac = torch.zeros(*gt.shape[:-1], 2, 3, dtype=torch.float64)
+        jac = torch.zeros(*gt.shape[:-1], 2, 3, dtype=torch.float64)  # d pixel / d point (no skew)
         jac[..., 0, 0], jac[..., 0, 2] = K[0, 0] / z, -K[0, 0] * x / z**2
         jac[..., 1, 1], jac[..., 1, 2] = K[1, 1] / z, -K[1, 1] * y / z**2
         A = jac @ G
         w = torch.as_tensor(obs.confidence, dtype=torch.float64)[..., None, None]
-        res = torch.as_tensor(obs.keypoints2d_px, dtype=torch.float64) - proj
+        res = torch.as_tensor(obs.keypoints2d_px, dtype=torch.float64) - project_points(gt, K)
         AtA += (w * A.transpose(-1, -2) @ A).sum(0)
         Atb += (w[..., 0] * (A.transpose(-1, -2) @ res[..., None])[..., 0]).sum(0)
     return torch.linalg.solve(AtA, Atb)
 
 
-def leap_fold(model, folder, calib: list[str], test: list[str], config) -> dict[str, float]:
+def leap_fold(model, folder, calib: list[str], test: list[str], config) -> dict[str, tuple[float, float, float]]:
+    """Calibrate on ``calib``, score on ``test``: per keypoint definition (label), the IK
+    floor, stage 2's PA-MPJPE and its PA-MPJPE inside the gaps (mm)."""
     seqs = rm.real_sequences(folder, test, sim=rm.DetectorSim(), max_seconds=4.0)
     every = [torch.ones(s.gt_joints.shape[0], dtype=torch.bool) for s in seqs]
     out = {}
@@ -132,7 +140,9 @@ def leap_fold(model, folder, calib: list[str], test: list[str], config) -> dict[
     return out
 
 
-def mediapipe_fold(model, prior, calib: list[dict], test: list[dict], config) -> dict[str, float]:
+def mediapipe_fold(model, prior, calib: list[dict], test: list[dict], config) -> dict[str, tuple[float, float]]:
+    """Calibrate on ``calib``, score on ``test`` (cached renders): per keypoint definition
+    (label), the fit's PA-MPJPE over all frames and over the occluded frames (mm)."""
     out = {}
     for label, m in (("model keypoints", model), ("MediaPipe offsets", with_offsets(model, mediapipe_offsets(model, calib)))):
         preds = [fitted_joints(fit(r["obs"], prior=prior, config=config, model=m), model)["fit"] for r in test]
@@ -147,7 +157,6 @@ def main() -> None:
     ap.add_argument("--cache", type=Path, default=Path("out/cache/rendered_tuning"), help="rendered_tuning.py's cache")
     ap.add_argument("--only", choices=("leap", "mediapipe"), default=None)
     args = ap.parse_args()
-    torch.manual_seed(0)
     model, config = load_hand_model("openhand", side="right"), preset("default")
     folder = shared_data_root() / "real_motion" / "leap"
     if args.only != "mediapipe":
