@@ -63,24 +63,29 @@ def test_crop_affine_maps_the_roi_onto_the_network_input() -> None:
 
 
 class FakeLandmarks:
-    """Landmark network stand-in: returns ``truth`` moved by +offset on even calls' crops,
-    -offset on odd ones, with the given presence; records the crops."""
+    """Landmark network stand-in: returns the ``truth`` hand nearest the crop, moved by
+    +offset on even calls' crops, -offset on odd ones, with the given presence (with
+    ``reach_px``: only where that hand's keypoint centre lies within ``reach_px`` of the
+    crop's centre, 0.1 elsewhere); records the crops."""
 
-    def __init__(self, truth: list[np.ndarray], offset: float = 0.0, presence: float = 0.9):
-        self.truth, self.offset, self.presence = truth, offset, presence
+    def __init__(self, truth: list[np.ndarray], offset: float = 0.0, presence: float = 0.9,
+                 reach_px: float | None = None):
+        self.truth, self.offset, self.presence, self.reach_px = truth, offset, presence, reach_px
         self.rois: list[HandRoi] = []
         self.calls = 0
 
     def __call__(self, image, rois):
         self.calls += 1
-        out = []
+        out, presence = [], []
         for roi in rois:
             self.rois.append(roi)
             nearest = min(self.truth, key=lambda kp: np.linalg.norm(kp.mean(0) - roi.center_px))
             sign = 1.0 if len(self.rois) % 2 else -1.0
             out.append(nearest + sign * self.offset)
+            near = self.reach_px is None or np.linalg.norm(nearest.mean(0) - roi.center_px) < self.reach_px
+            presence.append(self.presence if near else 0.1)
         n = len(rois)
-        return LandmarkResult(np.array(out).reshape(n, 21, 2), np.full(n, self.presence), np.full(n, 0.9),
+        return LandmarkResult(np.array(out).reshape(n, 21, 2), np.array(presence), np.full(n, 0.9),
                               np.zeros((n, 21, 3)))
 
 
@@ -137,10 +142,10 @@ def test_tracker_merges_tracked_hands_that_converge_and_counts_them(monkeypatch)
     np.testing.assert_allclose(hands[0].keypoints2d_px, a)
 
 
-def test_tracker_searches_at_once_when_a_hand_is_lost(monkeypatch) -> None:
+def test_tracker_searches_at_once_when_a_hand_is_lost_and_keeps_only_confirmed_searches(monkeypatch) -> None:
     a = upright_hand()
-    net = FakeLandmarks([a])
-    monkeypatch.setattr(hand_tracker, "MediaPipeHandDetector", lambda **kw: FakeSearch([a]))
+    net, search = FakeLandmarks([a], reach_px=100.0), FakeSearch([a])
+    monkeypatch.setattr(hand_tracker, "MediaPipeHandDetector", lambda **kw: search)
     monkeypatch.setattr(hand_tracker, "LandmarkModel", lambda complexity: net)
     tracker = hand_tracker.HandTracker(max_num_hands=1, min_tracking_confidence=0.5, search_interval=100)
     image = np.zeros((480, 800, 3), np.uint8)
@@ -148,7 +153,15 @@ def test_tracker_searches_at_once_when_a_hand_is_lost(monkeypatch) -> None:
     tracker(image)
     assert tracker.n_searches == 1
     net.presence = 0.2
-    assert len(tracker(image)) == 1 and tracker.n_searches == 2  # lost by tracking, found by the search
+    assert len(tracker(image)) == 0 and tracker.n_searches == 2  # lost by tracking; the search not confirmed
+    assert tracker.n_unconfirmed == 1
+    net.presence = 0.9
+    moved = upright_hand((600.0, 300.0))
+    net.truth[:] = [moved]
+    search.found[:] = [moved]
+    hands = tracker(image)  # nothing tracked: a search, confirmed on the hand's own crop
+    assert len(hands) == 1 and tracker.n_searches == 3 and tracker.n_unconfirmed == 1
+    np.testing.assert_allclose(hands[0].keypoints2d_px, moved)
     with pytest.raises(ValueError, match="search_interval"):
         hand_tracker.HandTracker(search_interval=0)
 

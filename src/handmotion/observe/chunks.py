@@ -61,13 +61,15 @@ class ChunkJob:
 @dataclasses.dataclass
 class ChunkResult:
     """Per frame the detections (keypoint confidence set) and the time stamp; the tracked
-    hands the tracker merged as duplicates (``HandTracker.n_merged``) and the frames on
-    which the palm detector ran."""
+    hands the tracker merged as duplicates (``HandTracker.n_merged``), the frames on
+    which the palm detector ran and its detections the landmark network did not confirm
+    (``HandTracker.n_unconfirmed``)."""
 
     frames: list[list[HandDetection]]
     times: list[float]
     n_duplicates: int = 0
     n_searches: int = 0
+    n_unconfirmed: int = 0
 
 
 def default_workers(n_frames: int) -> int:
@@ -96,6 +98,7 @@ def detect_stream(frames_in: Iterable[Frame], tracker_options: dict[str, Any], t
             if len(result.frames) % PROGRESS_EVERY == 0:
                 report(PROGRESS_EVERY)
         result.n_searches, result.n_duplicates = tracker.n_searches, tracker.n_merged
+        result.n_unconfirmed = tracker.n_unconfirmed
     report(len(result.frames) % PROGRESS_EVERY)
     return result
 
@@ -170,6 +173,7 @@ def run_chunks(jobs: list[ChunkJob], progress: bool) -> ChunkResult:
         joined.times += results[i].times
         joined.n_duplicates += results[i].n_duplicates
         joined.n_searches += results[i].n_searches
+        joined.n_unconfirmed += results[i].n_unconfirmed
     return joined
 
 

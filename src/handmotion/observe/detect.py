@@ -282,6 +282,7 @@ def detect(
         "input": str(source), "video": dataclasses.asdict(info), "settings": settings, "intrinsics": K.tolist(),
         "intrinsics_source": k_source, "n_frames": len(frames), "frames_announced": info.n_frames, "frames_with_hands": n_detected_frames,
         "duplicates_suppressed": n_duplicates, "palm_detector_frames": detected.n_searches,
+        "palm_detections_unconfirmed": detected.n_unconfirmed,
         "detection_seconds": round(elapsed, 3), "detection_fps": round(len(frames) / elapsed, 2),
         "tracks": [{
             "track_id": o.track_id, "file": f"track_{o.track_id}.npz", "side": o.side,

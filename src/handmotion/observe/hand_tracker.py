@@ -12,6 +12,14 @@ detection + landmarks, static-image mode) runs on
 - every ``search_interval`` frames while fewer than ``max_num_hands`` hands are
   tracked, so a hand entering the view is found within that many frames.
 
+A search's new detections are confirmed by the landmark network on the crop their own
+keypoints give (``roi_from_keypoints``, the crop that would track them on the next
+frame): one whose hand presence there is below ``min_tracking_confidence`` is dropped
+and counted in ``n_unconfirmed``. Tracked hands pass the same presence test on every
+frame; without it a palm-detector false positive (an occluder, a face, a book) enters
+the tracks for the one frame before tracking drops it (the video protocol's clips:
+docs/benchmarks.md, "Unconfirmed palm detections").
+
 A search's detections that coincide with a tracked hand (mean keypoint distance below
 ``DUPLICATE_DISTANCE`` hand sizes) are dropped in favour of the tracked one, as
 MediaPipe's graph prefers tracked crops over new palm detections; tracked hands that
@@ -34,7 +42,7 @@ from handmotion.observe.tracking import DUPLICATE_DISTANCE, keypoint_distance
 
 #: Names what this tracker computes; caches of its detections key on it (change it when
 #: the detections it gives change).
-TRACKER_ID = "landmark-network-tracker-1"
+TRACKER_ID = "landmark-network-tracker-2"
 #: Frames between palm-detector searches while fewer than the maximum of hands are tracked.
 DEFAULT_SEARCH_INTERVAL = 5
 
@@ -88,6 +96,8 @@ class HandTracker:
         self.n_searches = 0
         #: Tracked hands so far that converged onto another tracked hand and were merged.
         self.n_merged = 0
+        #: Search detections so far that the landmark network did not confirm (dropped).
+        self.n_unconfirmed = 0
 
     def __call__(self, image_rgb: np.ndarray) -> list[HandDetection]:
         tracked: list[HandDetection] = []
@@ -107,16 +117,27 @@ class HandTracker:
         if len(tracked) < self.max_num_hands and (not tracked or lost or self._since_search >= self.search_interval):
             self.n_searches += 1
             self._since_search = 0
-            for det in self._search(image_rgb):
+            for det in self._confirmed(image_rgb, [d for d in self._search(image_rgb) if _is_new(d, tracked)]):
                 if len(tracked) < self.max_num_hands and _is_new(det, tracked):
                     tracked.append(det)
         self._rois = [roi_from_keypoints(d.keypoints2d_px) for d in tracked]
         return tracked
 
+    def _confirmed(self, image_rgb: np.ndarray, found: list[HandDetection]) -> list[HandDetection]:
+        """The detections of ``found`` whose own crop holds a hand for the landmark network
+        (presence at least ``min_tracking_confidence``); the others counted in ``n_unconfirmed``."""
+        if not found:
+            return []
+        presence = self.landmarks(image_rgb, [roi_from_keypoints(d.keypoints2d_px) for d in found]).presence
+        kept = [d for d, p in zip(found, presence) if p >= self.min_tracking_confidence]
+        self.n_unconfirmed += len(found) - len(kept)
+        return kept
+
     @property
     def settings(self) -> dict[str, Any]:
         return {**self._search.settings, "static_image_mode": False, "tracker": "landmark network on the previous crop",
-                "min_tracking_confidence": self.min_tracking_confidence, "search_interval": self.search_interval}
+                "min_tracking_confidence": self.min_tracking_confidence, "search_interval": self.search_interval,
+                "search_detections": "confirmed by the landmark network on their own crop"}
 
     def close(self) -> None:
         self._search.close()
