@@ -26,6 +26,7 @@ from __future__ import annotations
 import argparse
 import copy
 import pickle
+import sys
 from pathlib import Path
 
 import torch
@@ -44,6 +45,9 @@ from handmotion.motion.ik import fit_ik
 from handmotion.prior import load_prior
 from handmotion.rendered import fitted_joints
 from handmotion.runtime import shared_data_root
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from rendered_tuning import DEFAULT_CACHE  # noqa: E402
 
 
 def _bone_joint(name: str) -> int:
@@ -154,7 +158,7 @@ def mediapipe_fold(model, prior, calib: list[dict], test: list[dict], config) ->
 
 def main() -> None:
     ap = argparse.ArgumentParser()
-    ap.add_argument("--cache", type=Path, default=Path("out/cache/rendered_tuning"), help="rendered_tuning.py's cache")
+    ap.add_argument("--cache", type=Path, default=DEFAULT_CACHE, help="rendered_tuning.py's cache")
     ap.add_argument("--only", choices=("leap", "mediapipe"), default=None)
     args = ap.parse_args()
     model, config = load_hand_model("openhand", side="right"), preset("default")

@@ -5,7 +5,9 @@ report split and are refused) rendered and detected exactly as ``handmotion benc
 
 The detections do not depend on the fit settings, so each recording is rendered and run
 through ``pipeline.run`` once; the fitted track's Observations, ground truth and occluder
-mask are kept in ``--cache`` (a pickle per recording) and every variant refits them.
+mask are kept in ``--cache`` (a pickle per recording; the default folder is named after
+the tracker, ``hand_tracker.TRACKER_ID``, whose detections it holds) and every variant
+refits them.
 Printed per variant, PA-MPJPE (mm) against the rendered motion's joints: the fit over all
 frames and over the occluded frames, on the tracks fitted as right hands (the rendered
 hand's side) and on all tracks; the per-frame estimate (detected frames) for reference.
@@ -32,6 +34,7 @@ from handmotion.evaluate.rows import pooled_joint_metrics
 from handmotion.fit import fit, preset
 from handmotion.hand import load_hand_model
 from handmotion.motion.datasets.trajectories import LEAP_VALIDATION_RECORDINGS
+from handmotion.observe.hand_tracker import TRACKER_ID
 from handmotion.prior import load_prior
 from handmotion.rendered import FULL, evaluate_recording, fitted_joints
 from handmotion.runtime import shared_data_root
@@ -39,6 +42,8 @@ from handmotion.runtime import shared_data_root
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from fit_variants import pick, replace_stage, residual_variants  # noqa: E402
 
+#: Where the detections are cached by default: one folder per tracker (its detections differ).
+DEFAULT_CACHE = Path("out/cache/rendered_tuning") / TRACKER_ID
 #: Seed offset of the tuning renders (the report split's is 700).
 SEED_OFFSET = 800
 
@@ -101,7 +106,7 @@ def score(recs: list[dict], config, model, prior) -> dict[str, float]:
 
 def main() -> None:
     ap = argparse.ArgumentParser()
-    ap.add_argument("--cache", type=Path, default=Path("out/cache/rendered_tuning"))
+    ap.add_argument("--cache", type=Path, default=DEFAULT_CACHE)
     ap.add_argument("--variants", nargs="*", default=None, help="run only the variants whose name contains one of these")
     args = ap.parse_args()
     folder = shared_data_root() / "real_motion" / "leap"

@@ -18,7 +18,7 @@ frame): one whose hand presence there is below ``min_tracking_confidence`` is dr
 and counted in ``n_unconfirmed``. Tracked hands pass the same presence test on every
 frame; without it a palm-detector false positive (an occluder, a face, a book) enters
 the tracks for the one frame before tracking drops it (the video protocol's clips:
-docs/benchmarks.md, "Unconfirmed palm detections").
+docs/benchmarks.md, "Confirmed palm detections").
 
 A search's detections that coincide with a tracked hand (mean keypoint distance below
 ``DUPLICATE_DISTANCE`` hand sizes) are dropped in favour of the tracked one, as
