@@ -59,6 +59,16 @@ def residual_variants(base, prefix: str = "", extra: tuple = ()) -> dict:
     return out
 
 
+#: (lo, hi) ramps of the detector's handedness certainty the tuning scripts try (FitConfig.handedness_ramp).
+HANDEDNESS_RAMPS = ((0.5, 0.9), (0.6, 0.9), (0.5, 0.75))
+
+
+def handedness_variants(base) -> dict:
+    """``base`` with its keypoint confidence weighted by each of ``HANDEDNESS_RAMPS``."""
+    return {f"handedness certainty ramp {lo:g} -> {hi:g}": dataclasses.replace(base, handedness_ramp=(lo, hi))
+            for lo, hi in HANDEDNESS_RAMPS}
+
+
 def pick(variants: dict[str, T], patterns: Sequence[str] | None) -> dict[str, T]:
     """The variants whose name contains one of ``patterns`` (None: all of them)."""
     return {k: v for k, v in variants.items() if patterns is None or any(p in k for p in patterns)}

@@ -22,7 +22,7 @@ from handmotion.evaluate.video_protocol import REPORT_CLIPS, TUNE_CLIPS, VideoSe
 from handmotion.fit import preset
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from fit_variants import pick, replace_schedule, replace_stage, residual_variants  # noqa: E402
+from fit_variants import handedness_variants, pick, replace_schedule, replace_stage, residual_variants  # noqa: E402
 
 
 def variants() -> dict[str, object]:
@@ -40,6 +40,7 @@ def variants() -> dict[str, object]:
     for w in (0.02, 0.2):
         out[f"2D weight {w:g} in stage 2"] = replace_stage(base, "stage2", kp2d=w)
     out.update(residual_variants(base))
+    out.update(handedness_variants(base))
     return out
 
 

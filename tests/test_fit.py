@@ -282,3 +282,28 @@ def test_gap_pose_slerp_returns_slerp_between_the_fitted_poses(sim, model):
     assert torch.allclose(slerped, fill_gaps_axis_angle(fitted, has, times), atol=1e-5)
     assert (slerped[~has] - fitted[~has]).abs().max() > 1e-3
     assert preset("default").gap_pose == preset("fast").gap_pose == "slerp" and preset("paper").gap_pose == "fitted"
+
+
+def test_handedness_ramp_weighs_keypoints_by_the_detectors_certainty(sim, model):
+    """Confidence x clip((max(s, 1 - s) - lo) / (hi - lo), 0, 1): a frame whose side the
+    detector cannot tell (s = 0.5) carries no evidence, one it is sure of either way (s = 0
+    or 1) keeps its confidence; the initialisation keeps the unweighted evidence."""
+    from handmotion.fit.evidence import Evidence
+
+    T = sim.observations.num_frames
+    frames = np.flatnonzero(sim.observations.present)[:4]  # detected frames
+    score = np.full(T, 0.95)
+    score[frames] = [0.5, 0.7, 0.3, 0.0]
+    ev = Evidence.from_observations(sim.observations)
+    weighted = ev.weighted_by_handedness(torch.tensor(score), 0.5, 0.9)
+    ratio = np.ones(T)
+    ratio[frames[:3]] = [0.0, 0.5, 0.5]
+    assert (ev.confidence[frames].sum(-1) > 0).all()
+    torch.testing.assert_close(weighted.confidence, ev.confidence * torch.tensor(ratio)[:, None])
+    assert ev.weighted_by_handedness(None, 0.5, 0.9) is ev
+    config = dataclasses.replace(preset("fast", iterations=(2, 3)), handedness_ramp=(0.5, 0.9))
+    result = fit(sim.observations.replace(handedness_score=score), config=config, model=model)
+    assert result.motion.meta["fit_config"]["handedness_ramp"] == (0.5, 0.9)
+    torch.testing.assert_close(result.motion.frame_confidence, ev.confidence.mean(-1))
+    with pytest.raises(ValueError, match="handedness_ramp"):
+        dataclasses.replace(config, handedness_ramp=(0.9, 0.5))

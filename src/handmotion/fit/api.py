@@ -113,7 +113,9 @@ def fit(
         config = without_pose_residual(config)  # the residual needs 3D evidence; the result records what ran
     with intra_op_threads(config.num_threads), flushed_denormals():
         init = initialize(evidence, model, fill_gaps=method.fill_gaps)
-        params, reports = run_stages(evidence, init, model, prior, config, progress=progress, dtype=dtype)
+        objective_evidence = evidence if config.handedness_ramp is None else evidence.weighted_by_handedness(
+            None if obs.handedness_score is None else torch.from_numpy(obs.handedness_score), *config.handedness_ramp)
+        params, reports = run_stages(objective_evidence, init, model, prior, config, progress=progress, dtype=dtype)
     motion = HandMotion(
         **{k: v.detach().cpu().to(torch.float64) for k, v in params.items()}, fps=obs.fps, side="right",
         valid=evidence.present, frame_confidence=evidence.confidence.mean(-1),

@@ -124,6 +124,10 @@ class FitConfig:
     shape_prior_centre: str = "zero"  # "zero" (the paper: |betas|^2) or "init" (|betas - initial betas|^2)
     gap_pose: str = "fitted"  # the local pose returned on frames without evidence: GAP_POSES
     num_threads: int | None = 1  # intra-op threads while fitting (handmotion/runtime.py); None: torch's setting
+    # (lo, hi): keypoint confidence times a ramp of the detector's certainty about the
+    # hand's side, max(s, 1 - s) of the handedness score s (0 at lo, 1 at hi; fit/evidence.py);
+    # None: the observations' confidence as it is.
+    handedness_ramp: tuple[float, float] | None = None
 
     def __post_init__(self) -> None:
         if self.shape_prior_centre not in ("zero", "init"):
@@ -132,6 +136,8 @@ class FitConfig:
             raise ValueError(f"gap_pose must be one of {GAP_POSES}, got {self.gap_pose!r}")
         if self.method not in METHODS:
             raise ValueError(f"method must be one of {METHODS}, got {self.method!r}")
+        if self.handedness_ramp is not None and not 0.5 <= self.handedness_ramp[0] < self.handedness_ramp[1] <= 1.0:
+            raise ValueError(f"handedness_ramp must be (lo, hi) with 0.5 <= lo < hi <= 1, got {self.handedness_ramp}")
         if self.overlap < 0:
             raise ValueError(f"overlap must be >= 0, got {self.overlap}")
         if any("latent" in s.variables for s in self.stages) != get_method(self.method).uses_prior:
