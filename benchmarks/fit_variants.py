@@ -64,9 +64,12 @@ HANDEDNESS_RAMPS = ((0.5, 0.9), (0.6, 0.9), (0.5, 0.75))
 
 
 def handedness_variants(base) -> dict:
-    """``base`` with its keypoint confidence weighted by each of ``HANDEDNESS_RAMPS``."""
-    return {f"handedness certainty ramp {lo:g} -> {hi:g}": dataclasses.replace(base, handedness_ramp=(lo, hi))
-            for lo, hi in HANDEDNESS_RAMPS}
+    """``base`` without the handedness ramp (the default before it) and with each of
+    ``HANDEDNESS_RAMPS``."""
+    out = {"handedness certainty ramp off (the default before it)": dataclasses.replace(base, handedness_ramp=None)}
+    out.update({f"handedness certainty ramp {lo:g} -> {hi:g}": dataclasses.replace(base, handedness_ramp=(lo, hi))
+                for lo, hi in HANDEDNESS_RAMPS})
+    return out
 
 
 def pick(variants: dict[str, T], patterns: Sequence[str] | None) -> dict[str, T]:

@@ -50,7 +50,7 @@ SEED_OFFSET = 800
 
 def variants() -> dict[str, object]:
     base = preset("default")
-    out = {"default (3D weight 1e5, 3D scale 10 mm, 2D weight 0.05, pose residual 10 / 3)": base}
+    out = {"default (3D weight 1e5, 3D scale 10 mm, 2D weight 0.05, pose residual 10 / 3, handedness ramp 0.5 -> 0.9)": base}
     for w in (0.0, 1e4, 3e4, 5e4, 1e5, 2e5, 1e6):
         out[f"3D weight {w:g}"] = replace_stage(base, "stage2", landmarks3d=w)
     out["3D scale 30 mm"] = dataclasses.replace(base, gm_sigma_m=0.03)

@@ -183,6 +183,8 @@ def test_default_preset_documents_its_departures_from_the_paper():
     assert preset("default").shape_prior_centre == "init" and preset("paper").shape_prior_centre == "zero"
     assert "pose_residual" in s2.variables and (s2.weights.residual, s2.weights.residual_smooth) == (10.0, 3.0)
     assert all("pose_residual" not in s.variables for s in preset("paper").stages)
+    assert preset("default").handedness_ramp == preset("fast").handedness_ramp == (0.5, 0.9)
+    assert preset("paper").handedness_ramp is None
 
 
 def test_pose_residual_runs_only_with_3d_landmarks(sim, model):

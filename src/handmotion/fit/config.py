@@ -34,7 +34,9 @@ so that the fit can keep real motion the prior does not reproduce (linear in tim
 frames without evidence), with the 3D landmark weight lowered to 1e5 (``fit``
 drops the residual where the evidence has no 3D landmarks: ``without_pose_residual``); and
 (issue 12) the local pose returned on frames without evidence is SLERP between the fitted
-poses either side (``DEFAULT_GAP_POSE``), not the prior's decode.
+poses either side (``DEFAULT_GAP_POSE``), not the prior's decode; and (issue 12) the
+objective weighs each frame's keypoints by the detector's certainty about the hand's side
+(``DEFAULT_HANDEDNESS_RAMP``; evidence without a handedness score is unchanged).
 Iterations 100 + 150: as accurate as 150 + 250 and 400 + 400 on the measured sequences, and
 inside the 10 s budget for 300 frames (docs/fitting.md).
 
@@ -241,6 +243,15 @@ def default_stages(iterations: tuple[int, int] = DEFAULT_ITERATIONS) -> tuple[St
     return s1, s2
 
 
+#: ``FitConfig.handedness_ramp`` of ``default`` and ``fast`` (issue 12; not in the paper):
+#: keypoint confidence in the objective times a ramp of max(s, 1 - s) of MediaPipe's
+#: handedness score s, 0 at 0.5 (the detector cannot tell the side) and 1 at 0.9. Its
+#: handedness drops on hands it half sees (under the video protocol's covers, on the
+#: untextured renders). Chosen on the video tuning clips and the rendered tuning split
+#: (docs/benchmarks.md, "Handedness certainty"), against ramps 0.6 -> 0.9 and 0.5 -> 0.75.
+DEFAULT_HANDEDNESS_RAMP = (0.5, 0.9)
+
+
 def preset(name: str = "default", method: str = DEFAULT_METHOD, seed: int = 0,
            iterations: tuple[int, int] | None = None) -> FitConfig:
     """A named configuration for ``method`` (fit/methods.py): ``paper`` (the paper's
@@ -257,7 +268,8 @@ def preset(name: str = "default", method: str = DEFAULT_METHOD, seed: int = 0,
         stages = default_stages(iterations or (DEFAULT_ITERATIONS if name == "default" else FAST_ITERATIONS))
         centre = "init"
     return FitConfig(stages=apply_method(stages, record), method=method, seed=seed, preset=name,
-                     shape_prior_centre=centre, gap_pose="fitted" if name == "paper" else DEFAULT_GAP_POSE)
+                     shape_prior_centre=centre, gap_pose="fitted" if name == "paper" else DEFAULT_GAP_POSE,
+                     handedness_ramp=None if name == "paper" else DEFAULT_HANDEDNESS_RAMP)
 
 
 def without_pose_residual(config: FitConfig) -> FitConfig:
