@@ -289,7 +289,7 @@ def test_gap_pose_slerp_returns_slerp_between_the_fitted_poses(sim, model):
 def test_handedness_ramp_weighs_keypoints_by_the_detectors_certainty(sim, model):
     """Confidence x clip((max(s, 1 - s) - lo) / (hi - lo), 0, 1): a frame whose side the
     detector cannot tell (s = 0.5) carries no evidence, one it is sure of either way (s = 0
-    or 1) keeps its confidence; the initialisation keeps the unweighted evidence."""
+    or 1) keeps its confidence; the result's frame confidence stays the detector's."""
     from handmotion.fit.evidence import Evidence
 
     T = sim.observations.num_frames
@@ -302,10 +302,12 @@ def test_handedness_ramp_weighs_keypoints_by_the_detectors_certainty(sim, model)
     ratio[frames[:3]] = [0.0, 0.5, 0.5]
     assert (ev.confidence[frames].sum(-1) > 0).all()
     torch.testing.assert_close(weighted.confidence, ev.confidence * torch.tensor(ratio)[:, None])
-    assert ev.weighted_by_handedness(None, 0.5, 0.9) is ev
     config = dataclasses.replace(preset("fast", iterations=(2, 3)), handedness_ramp=(0.5, 0.9))
     result = fit(sim.observations.replace(handedness_score=score), config=config, model=model)
     assert result.motion.meta["fit_config"]["handedness_ramp"] == (0.5, 0.9)
+    # without a handedness score nothing is weighed, and the result records that
+    assert sim.observations.handedness_score is None
+    assert fit(sim.observations, config=config, model=model).config.handedness_ramp is None
     torch.testing.assert_close(result.motion.frame_confidence, ev.confidence.mean(-1))
     with pytest.raises(ValueError, match="handedness_ramp"):
         dataclasses.replace(config, handedness_ramp=(0.9, 0.5))

@@ -58,14 +58,12 @@ class Evidence:
             times_s=times - times[0], fps=float(obs.fps), side=obs.side, track_id=int(obs.track_id),
         )
 
-    def weighted_by_handedness(self, handedness_score: torch.Tensor | None, lo: float, hi: float) -> "Evidence":
+    def weighted_by_handedness(self, handedness_score: torch.Tensor, lo: float, hi: float) -> "Evidence":
         """This evidence with its confidence times ``clip((c - lo) / (hi - lo), 0, 1)``,
         where c = max(s, 1 - s) is the detector's certainty about the hand's side from
-        the (T,) handedness score s (no score: unchanged). A detector that cannot tell a
-        left from a right hand is unsure of the hand as a whole (MediaPipe's handedness
-        drops on hands it half sees)."""
-        if handedness_score is None:
-            return self
+        the (T,) handedness score s in [0, 1]. A detector that cannot tell a left from a
+        right hand is unsure of the hand as a whole (MediaPipe's handedness drops on
+        hands it half sees)."""
         s = torch.as_tensor(handedness_score, dtype=self.confidence.dtype, device=self.confidence.device)
         certainty = torch.maximum(s, 1.0 - s)
         ramp = ((certainty - lo) / (hi - lo)).clamp(0.0, 1.0)
