@@ -83,7 +83,9 @@ def test_fit_records_what_ran():
     config = preset("fast", method="no-prior", iterations=(3, 3))
     result = fit(sim.observations, prior=NoPrior(), config=config, model=model)
     recorded = result.motion.meta["fit_config"]
-    assert recorded == config_to_dict(config)
+    # simulated evidence has no handedness score: the ramp is recorded as not run
+    assert recorded == config_to_dict(dataclasses.replace(config, handedness_ramp=None))
+    assert config.handedness_ramp is not None
     assert recorded["method_record"]["name"] == "no-prior"
     assert [s["name"] for s in recorded["stages"]] == [r.name for r in result.stages] == ["stage1", "stage2"]
     assert "prior" not in result.stages[-1].final and "pose_smooth" in result.stages[-1].final
