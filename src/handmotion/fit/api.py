@@ -116,7 +116,7 @@ def fit(
     with intra_op_threads(config.num_threads), flushed_denormals():
         init = initialize(evidence, model, fill_gaps=method.fill_gaps)
         objective_evidence = evidence if config.handedness_ramp is None else evidence.weighted_by_handedness(
-            torch.from_numpy(obs.handedness_score), *config.handedness_ramp)
+            torch.tensor(obs.handedness_score), *config.handedness_ramp)
         params, reports = run_stages(objective_evidence, init, model, prior, config, progress=progress, dtype=dtype)
     motion = HandMotion(
         **{k: v.detach().cpu().to(torch.float64) for k, v in params.items()}, fps=obs.fps, side="right",
