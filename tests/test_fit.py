@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import dataclasses
+import warnings
 
 import numpy as np
 import pytest
@@ -303,7 +304,9 @@ def test_handedness_ramp_weighs_keypoints_by_the_detectors_certainty(sim, model)
     assert (ev.confidence[frames].sum(-1) > 0).all()
     torch.testing.assert_close(weighted.confidence, ev.confidence * torch.tensor(ratio)[:, None])
     config = dataclasses.replace(preset("fast", iterations=(2, 3)), handedness_ramp=(0.5, 0.9))
-    result = fit(sim.observations.replace(handedness_score=score), config=config, model=model)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # Observations' read-only arrays are copied, not wrapped
+        result = fit(sim.observations.replace(handedness_score=score), config=config, model=model)
     assert result.motion.meta["fit_config"]["handedness_ramp"] == (0.5, 0.9)
     # without a handedness score nothing is weighed, and the result records that
     assert sim.observations.handedness_score is None
