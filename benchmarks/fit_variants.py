@@ -72,6 +72,16 @@ def handedness_variants(base) -> dict:
     return out
 
 
+#: ``FitConfig.kp2d_reference_px`` values the tuning scripts try (hand sizes in pixels).
+KP2D_REFERENCE_PX = (150.0, 250.0, 350.0)
+
+
+def kp2d_reference_variants(base) -> dict:
+    """``base`` with its 2D weights for a hand of each of ``KP2D_REFERENCE_PX`` pixels."""
+    return {f"2D weight for a {s:g} px hand": dataclasses.replace(base, kp2d_reference_px=s)
+            for s in KP2D_REFERENCE_PX}
+
+
 def pick(variants: dict[str, T], patterns: Sequence[str] | None) -> dict[str, T]:
     """The variants whose name contains one of ``patterns`` (None: all of them)."""
     return {k: v for k, v in variants.items() if patterns is None or any(p in k for p in patterns)}

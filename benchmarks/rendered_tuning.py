@@ -40,7 +40,7 @@ from handmotion.rendered import FULL, evaluate_recording, fitted_joints
 from handmotion.runtime import shared_data_root
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from fit_variants import handedness_variants, pick, replace_stage, residual_variants  # noqa: E402
+from fit_variants import handedness_variants, kp2d_reference_variants, pick, replace_stage, residual_variants  # noqa: E402
 
 #: Where the detections are cached by default: one folder per tracker (its detections differ).
 DEFAULT_CACHE = Path("out/cache/rendered_tuning") / TRACKER_ID
@@ -54,11 +54,12 @@ def variants() -> dict[str, object]:
     for w in (0.0, 1e4, 3e4, 5e4, 1e5, 2e5, 1e6):
         out[f"3D weight {w:g}"] = replace_stage(base, "stage2", landmarks3d=w)
     out["3D scale 30 mm"] = dataclasses.replace(base, gm_sigma_m=0.03)
-    for w in (0.02, 0.2):
+    for w in (0.02, 0.1, 0.2, 0.5):
         out[f"2D weight {w:g}"] = replace_stage(base, "stage2", kp2d=w)
     out["3D weight 1e5, 2D weight 0.2"] = replace_stage(base, "stage2", landmarks3d=1e5, kp2d=0.2)
     out.update(residual_variants(base))
     out.update(handedness_variants(base))
+    out.update(kp2d_reference_variants(base))
     return out
 
 

@@ -22,7 +22,7 @@ from handmotion.evaluate.video_protocol import REPORT_CLIPS, TUNE_CLIPS, VideoSe
 from handmotion.fit import preset
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from fit_variants import handedness_variants, pick, replace_schedule, replace_stage, residual_variants  # noqa: E402
+from fit_variants import handedness_variants, kp2d_reference_variants, pick, replace_schedule, replace_stage, residual_variants  # noqa: E402
 
 
 def variants() -> dict[str, object]:
@@ -37,10 +37,11 @@ def variants() -> dict[str, object]:
         replace_stage(base, None, transl_accel=0.0), lr_step=200, lr_gamma=0.7)
     out["learning rate halved every 25 iterations"] = replace_schedule(base, lr_step=25, lr_gamma=0.5)
     out["shipped default (acceleration 0.1, learning rate halved every 50 iterations, pose residual 10 / 3, 3D weight 1e5, handedness ramp 0.5 -> 0.9)"] = base
-    for w in (0.02, 0.2):
+    for w in (0.02, 0.1, 0.2, 0.5):
         out[f"2D weight {w:g} in stage 2"] = replace_stage(base, "stage2", kp2d=w)
     out.update(residual_variants(base))
     out.update(handedness_variants(base))
+    out.update(kp2d_reference_variants(base))
     return out
 
 

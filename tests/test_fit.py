@@ -314,3 +314,35 @@ def test_handedness_ramp_weighs_keypoints_by_the_detectors_certainty(sim, model)
     torch.testing.assert_close(result.motion.frame_confidence, ev.confidence.mean(-1))
     with pytest.raises(ValueError, match="handedness_ramp"):
         dataclasses.replace(config, handedness_ramp=(0.9, 0.5))
+
+
+def test_2d_weight_for_a_reference_hand_size(sim, model):
+    """``kp2d_reference_px``: the 2D term times (reference / the track's hand size)^2. At
+    the track's own hand size nothing changes; a reference 10x the hand weighs the 2D
+    term 100x, and the fitted hand then reprojects closer to its keypoints."""
+    from handmotion.fit.evidence import Evidence
+    from handmotion.geometry.camera import project_points
+
+    obs = sim.observations
+    K2 = obs.K.copy()
+    K2[:2] *= 2.0
+    big = obs.replace(K=K2, keypoints2d_px=obs.keypoints2d_px * 2.0, image_size=tuple(2 * s for s in obs.image_size))
+    size = Evidence.from_observations(obs).hand_size_px
+    assert Evidence.from_observations(big).hand_size_px == pytest.approx(2.0 * size)
+    base = preset("fast", iterations=(5, 10))
+
+    def reprojection_px(config):
+        motion = fit(obs, config=config, model=model).motion
+        with torch.no_grad():
+            kp = project_points(motion.to(torch.float32).joints(model).double(), torch.tensor(obs.K))
+        err = torch.linalg.norm(kp - torch.tensor(obs.keypoints2d_px), dim=-1)
+        return motion, float((err * torch.tensor(obs.confidence > 0)).sum() / (obs.confidence > 0).sum())
+
+    plain, err_plain = reprojection_px(base)
+    same, _ = reprojection_px(dataclasses.replace(base, kp2d_reference_px=size))
+    torch.testing.assert_close(same.hand_pose, plain.hand_pose)
+    torch.testing.assert_close(same.transl, plain.transl)
+    _, err_heavy = reprojection_px(dataclasses.replace(base, kp2d_reference_px=10.0 * size))
+    assert err_heavy < 0.9 * err_plain
+    with pytest.raises(ValueError, match="kp2d_reference_px"):
+        dataclasses.replace(base, kp2d_reference_px=0.0)

@@ -119,6 +119,11 @@ class FitConfig:
     stages: tuple[StageConfig, ...]
     method: str = DEFAULT_METHOD
     gm_sigma_px: float = 40.0  # Geman-McClure scale; the authors' code uses 40 px
+    # The 2D weights are for a hand of this many pixels: a track whose hand is S pixels
+    # (median keypoint-box diagonal) has its 2D term times (kp2d_reference_px / S)^2, so a
+    # given error relative to the hand weighs the same at any image size and distance
+    # (gm_sigma_px stays in image pixels); None: image pixels as they are (the paper).
+    kp2d_reference_px: float | None = None
     gm_sigma_m: float = 0.01  # Geman-McClure scale of the 3D landmark term (metres)
     overlap: int = 16  # frames shared by neighbouring prior windows (authors' code: 16)
     seed: int = 0
@@ -140,6 +145,8 @@ class FitConfig:
             raise ValueError(f"method must be one of {METHODS}, got {self.method!r}")
         if self.handedness_ramp is not None and not 0.5 <= self.handedness_ramp[0] < self.handedness_ramp[1] <= 1.0:
             raise ValueError(f"handedness_ramp must be (lo, hi) with 0.5 <= lo < hi <= 1, got {self.handedness_ramp}")
+        if self.kp2d_reference_px is not None and not self.kp2d_reference_px > 0:
+            raise ValueError(f"kp2d_reference_px must be > 0 or None, got {self.kp2d_reference_px}")
         if self.overlap < 0:
             raise ValueError(f"overlap must be >= 0, got {self.overlap}")
         if any("latent" in s.variables for s in self.stages) != get_method(self.method).uses_prior:

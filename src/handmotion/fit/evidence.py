@@ -13,6 +13,7 @@ from dataclasses import dataclass
 
 import torch
 
+from handmotion.observe.detection import MIN_HAND_SCALE_PX
 from handmotion.observe.observations import Observations
 
 #: Observations fields carried over as tensors (float unless noted), each None where absent.
@@ -68,6 +69,20 @@ class Evidence:
         certainty = torch.maximum(s, 1.0 - s)
         ramp = ((certainty - lo) / (hi - lo)).clamp(0.0, 1.0)
         return dataclasses.replace(self, confidence=self.confidence * ramp[:, None])
+
+    @property
+    def hand_size_px(self) -> float:
+        """The track's hand size in pixels: the median over frames with evidence of the
+        keypoint bounding-box diagonal (keypoints with confidence > 0), at least
+        ``MIN_HAND_SCALE_PX``."""
+        seen = (self.confidence > 0) & self.present[:, None]  # (T, 21)
+        frames = seen.sum(-1) >= 2
+        if not bool(frames.any()):
+            return MIN_HAND_SCALE_PX
+        kp, mask = self.keypoints2d_px[frames], seen[frames, :, None]
+        inf = torch.tensor(float("inf"), dtype=kp.dtype, device=kp.device)
+        box = torch.where(mask, kp, -inf).amax(1) - torch.where(mask, kp, inf).amin(1)  # (F, 2)
+        return max(float(torch.linalg.norm(box, dim=-1).median()), MIN_HAND_SCALE_PX)
 
     @property
     def num_frames(self) -> int:
