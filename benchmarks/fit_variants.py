@@ -73,16 +73,13 @@ def handedness_variants(base) -> dict:
 
 
 #: ``FitConfig.kp2d_reference_px`` values the tuning scripts try (hand sizes in pixels).
-KP2D_REFERENCE_PX = (150.0, 250.0, 350.0)  # 250: the default
+KP2D_REFERENCE_PX = (150.0, 250.0, 350.0)
 
 
 def kp2d_reference_variants(base) -> dict:
-    """``base`` with its 2D weights in image pixels (the default before) and for a hand of
-    each of ``KP2D_REFERENCE_PX`` pixels."""
-    out = {"2D weight in image pixels (the default before)": dataclasses.replace(base, kp2d_reference_px=None)}
-    out.update({f"2D weight for a {s:g} px hand": dataclasses.replace(base, kp2d_reference_px=s)
-                for s in KP2D_REFERENCE_PX})
-    return out
+    """``base`` with its 2D weights for a hand of each of ``KP2D_REFERENCE_PX`` pixels."""
+    return {f"2D weight for a {s:g} px hand": dataclasses.replace(base, kp2d_reference_px=s)
+            for s in KP2D_REFERENCE_PX}
 
 
 def pick(variants: dict[str, T], patterns: Sequence[str] | None) -> dict[str, T]:

@@ -36,9 +36,7 @@ drops the residual where the evidence has no 3D landmarks: ``without_pose_residu
 (issue 12) the local pose returned on frames without evidence is SLERP between the fitted
 poses either side (``DEFAULT_GAP_POSE``), not the prior's decode; and (issue 12) the
 objective weighs each frame's keypoints by the detector's certainty about the hand's side
-(``DEFAULT_HANDEDNESS_RAMP``; evidence without a handedness score is unchanged); and (issue
-12) the 2D weights are for a hand of ``DEFAULT_KP2D_REFERENCE_PX`` pixels, a track's 2D
-term scaled by (that / its hand size)^2.
+(``DEFAULT_HANDEDNESS_RAMP``; evidence without a handedness score is unchanged).
 Iterations 100 + 150: as accurate as 150 + 250 and 400 + 400 on the measured sequences, and
 inside the 10 s budget for 300 frames (docs/fitting.md).
 
@@ -259,14 +257,6 @@ def default_stages(iterations: tuple[int, int] = DEFAULT_ITERATIONS) -> tuple[St
 #: untextured renders). Chosen on the video tuning clips and the rendered tuning split
 #: (docs/benchmarks.md, "Handedness certainty"), against ramps 0.6 -> 0.9 and 0.5 -> 0.75.
 DEFAULT_HANDEDNESS_RAMP = (0.5, 0.9)
-#: ``FitConfig.kp2d_reference_px`` of ``default`` and ``fast`` (issue 12; not in the paper):
-#: the 2D weights (0.05) hold for a hand whose keypoint box is 250 px across; a track's 2D
-#: term is times (250 / its hand size in px)^2. The shared clips' hands are 60-350 px, the
-#: rendered protocol's about 225, the real-motion protocol's 260-580: in image pixels one
-#: weight was too light for the small hands (video open frames) and too heavy for the large
-#: ones. Chosen on the video, rendered and real-motion tuning splits against 150 and 350 px
-#: (docs/benchmarks.md, "The 2D weight by hand size").
-DEFAULT_KP2D_REFERENCE_PX = 250.0
 
 
 def preset(name: str = "default", method: str = DEFAULT_METHOD, seed: int = 0,
@@ -286,8 +276,7 @@ def preset(name: str = "default", method: str = DEFAULT_METHOD, seed: int = 0,
         centre = "init"
     return FitConfig(stages=apply_method(stages, record), method=method, seed=seed, preset=name,
                      shape_prior_centre=centre, gap_pose="fitted" if name == "paper" else DEFAULT_GAP_POSE,
-                     handedness_ramp=None if name == "paper" else DEFAULT_HANDEDNESS_RAMP,
-                     kp2d_reference_px=None if name == "paper" else DEFAULT_KP2D_REFERENCE_PX)
+                     handedness_ramp=None if name == "paper" else DEFAULT_HANDEDNESS_RAMP)
 
 
 def without_pose_residual(config: FitConfig) -> FitConfig:
