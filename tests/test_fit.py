@@ -297,8 +297,8 @@ def test_handedness_ramp_weighs_keypoints_by_the_detectors_certainty(sim, model)
     frames = np.flatnonzero(sim.observations.present)[:4]  # detected frames
     score = np.full(T, 0.95)
     score[frames] = [0.5, 0.7, 0.3, 0.0]
-    ev = Evidence.from_observations(sim.observations)
-    weighted = ev.weighted_by_handedness(torch.tensor(score), 0.5, 0.9)
+    ev = Evidence.from_observations(sim.observations.replace(handedness_score=score))
+    weighted = ev.weighted_by_handedness(0.5, 0.9)
     ratio = np.ones(T)
     ratio[frames[:3]] = [0.0, 0.5, 0.5]
     assert (ev.confidence[frames].sum(-1) > 0).all()

@@ -111,12 +111,12 @@ def fit(
     evidence = Evidence.from_observations(obs)  # numpy -> torch, once (float64, CPU; the objective moves it)
     if evidence.landmarks3d is None:
         config = without_pose_residual(config)  # the residual needs 3D evidence; the result records what ran
-    if obs.handedness_score is None and config.handedness_ramp is not None:
+    if evidence.handedness_score is None and config.handedness_ramp is not None:
         config = replace(config, handedness_ramp=None)  # nothing to weigh by; recorded as not run
     with intra_op_threads(config.num_threads), flushed_denormals():
         init = initialize(evidence, model, fill_gaps=method.fill_gaps)
-        objective_evidence = evidence if config.handedness_ramp is None else evidence.weighted_by_handedness(
-            torch.tensor(obs.handedness_score), *config.handedness_ramp)
+        objective_evidence = (evidence if config.handedness_ramp is None
+                              else evidence.weighted_by_handedness(*config.handedness_ramp))
         params, reports = run_stages(objective_evidence, init, model, prior, config, progress=progress, dtype=dtype)
     motion = HandMotion(
         **{k: v.detach().cpu().to(torch.float64) for k, v in params.items()}, fps=obs.fps, side="right",

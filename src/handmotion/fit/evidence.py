@@ -17,8 +17,8 @@ from handmotion.observe.detection import MIN_HAND_SCALE_PX
 from handmotion.observe.observations import Observations
 
 #: Observations fields carried over as tensors (float unless noted), each None where absent.
-_ARRAY_FIELDS = ("keypoints2d_px", "confidence", "K", "landmarks3d", "init_global_orient", "init_hand_pose",
-                 "init_transl", "init_betas")
+_ARRAY_FIELDS = ("keypoints2d_px", "confidence", "K", "landmarks3d", "handedness_score", "init_global_orient",
+                 "init_hand_pose", "init_transl", "init_betas")
 _MASK_FIELDS = ("present", "init_present")
 
 
@@ -26,8 +26,9 @@ _MASK_FIELDS = ("present", "init_present")
 class Evidence:
     """One track's evidence (shapes as in Observations): keypoints2d_px (T, 21, 2) px,
     confidence (T, 21), present (T,) bool, K (3, 3), times_s (T,) float64 seconds from the
-    first frame, landmarks3d (T, 21, 3) metres or None, the external per-frame estimates
-    ``init_*`` or None, the nominal ``fps``, ``side`` and ``track_id``."""
+    first frame, landmarks3d (T, 21, 3) metres or None, handedness_score (T,) in [0, 1] or
+    None, the external per-frame estimates ``init_*`` or None, the nominal ``fps``,
+    ``side`` and ``track_id``."""
 
     keypoints2d_px: torch.Tensor
     confidence: torch.Tensor
@@ -38,6 +39,7 @@ class Evidence:
     side: str
     track_id: int
     landmarks3d: torch.Tensor | None = None
+    handedness_score: torch.Tensor | None = None
     init_global_orient: torch.Tensor | None = None
     init_hand_pose: torch.Tensor | None = None
     init_transl: torch.Tensor | None = None
@@ -59,13 +61,15 @@ class Evidence:
             times_s=times - times[0], fps=float(obs.fps), side=obs.side, track_id=int(obs.track_id),
         )
 
-    def weighted_by_handedness(self, handedness_score: torch.Tensor, lo: float, hi: float) -> "Evidence":
-        """This evidence with its confidence times ``clip((c - lo) / (hi - lo), 0, 1)``,
+    def weighted_by_handedness(self, lo: float, hi: float) -> "Evidence":
+        """This evidence with its (T, 21) confidence times ``clip((c - lo) / (hi - lo), 0, 1)``,
         where c = max(s, 1 - s) is the detector's certainty about the hand's side from
-        the (T,) handedness score s in [0, 1]. A detector that cannot tell a left from a
-        right hand is unsure of the hand as a whole (MediaPipe's handedness drops on
-        hands it half sees)."""
-        s = torch.as_tensor(handedness_score, dtype=self.confidence.dtype, device=self.confidence.device)
+        its (T,) handedness score s (which must be present). A detector that cannot tell a
+        left from a right hand is unsure of the hand as a whole (MediaPipe's handedness
+        drops on hands it half sees)."""
+        if self.handedness_score is None:
+            raise ValueError("weighted_by_handedness needs a handedness score")
+        s = self.handedness_score.to(self.confidence.dtype)
         certainty = torch.maximum(s, 1.0 - s)
         ramp = ((certainty - lo) / (hi - lo)).clamp(0.0, 1.0)
         return dataclasses.replace(self, confidence=self.confidence * ramp[:, None])

@@ -16,9 +16,10 @@ A search's new detections are confirmed by the landmark network on the crop thei
 keypoints give (``roi_from_keypoints``, the crop that would track them on the next
 frame): one whose hand presence there is below ``min_tracking_confidence`` is dropped
 and counted in ``n_unconfirmed``. Tracked hands pass the same presence test on every
-frame; without it a palm-detector false positive (on the video protocol's clips, mostly
-on the painted occluder) enters the tracks for the one frame before tracking drops it (the video protocol's clips:
-docs/benchmarks.md, "Confirmed palm detections").
+frame; without it a palm-detector false positive (on the video protocol's clips mostly
+on the painted occluder) enters the tracks for the one frame before tracking drops it
+(docs/benchmarks.md, "Confirmed palm detections"). Search detections that are already
+tracked are dropped before the confirmation, so they cost no network call.
 
 A search's detections that coincide with a tracked hand (mean keypoint distance below
 ``DUPLICATE_DISTANCE`` hand sizes) are dropped in favour of the tracked one, as
