@@ -77,8 +77,9 @@ KP2D_REFERENCE_PX = (150.0, 250.0, 350.0)
 
 
 def kp2d_reference_variants(base) -> dict:
-    """``base`` with its 2D weights for a hand of each of ``KP2D_REFERENCE_PX`` pixels."""
-    return {f"2D weight for a {s:g} px hand": dataclasses.replace(base, kp2d_reference_px=s)
+    """``base`` with its 2D weights held for hands of each of ``KP2D_REFERENCE_PX`` pixels
+    and weighed up for smaller ones."""
+    return {f"2D weight up for hands under {s:g} px": dataclasses.replace(base, kp2d_reference_px=s)
             for s in KP2D_REFERENCE_PX}
 
 

@@ -317,9 +317,10 @@ def test_handedness_ramp_weighs_keypoints_by_the_detectors_certainty(sim, model)
 
 
 def test_2d_weight_for_a_reference_hand_size(sim, model):
-    """``kp2d_reference_px``: the 2D term times (reference / the track's hand size)^2. At
-    the track's own hand size nothing changes; a reference 10x the hand weighs the 2D
-    term 100x, and the fitted hand then reprojects closer to its keypoints."""
+    """``kp2d_reference_px``: the 2D term of a hand smaller than the reference times
+    (reference / the track's hand size)^2, and of a larger hand as it is. At the track's own
+    hand size and at half of it nothing changes; a reference 10x the hand weighs the 2D term
+    100x, and the fitted hand then reprojects closer to its keypoints."""
     from handmotion.fit.evidence import Evidence
     from handmotion.geometry.camera import project_points
 
@@ -339,9 +340,10 @@ def test_2d_weight_for_a_reference_hand_size(sim, model):
         return motion, float((err * torch.tensor(obs.confidence > 0)).sum() / (obs.confidence > 0).sum())
 
     plain, err_plain = reprojection_px(base)
-    same, _ = reprojection_px(dataclasses.replace(base, kp2d_reference_px=size))
-    torch.testing.assert_close(same.hand_pose, plain.hand_pose)
-    torch.testing.assert_close(same.transl, plain.transl)
+    for reference in (size, 0.5 * size):
+        same, _ = reprojection_px(dataclasses.replace(base, kp2d_reference_px=reference))
+        torch.testing.assert_close(same.hand_pose, plain.hand_pose)
+        torch.testing.assert_close(same.transl, plain.transl)
     _, err_heavy = reprojection_px(dataclasses.replace(base, kp2d_reference_px=10.0 * size))
     assert err_heavy < 0.9 * err_plain
     with pytest.raises(ValueError, match="kp2d_reference_px"):

@@ -120,11 +120,12 @@ class FitConfig:
     method: str = DEFAULT_METHOD
     gm_sigma_px: float = 40.0  # Geman-McClure scale; the authors' code uses 40 px
     gm_sigma_m: float = 0.01  # Geman-McClure scale of the 3D landmark term (metres)
-    # The 2D weights are for a hand of this many pixels: a track whose hand is S pixels
-    # (median keypoint-box diagonal, Evidence.hand_size_px) has its 2D term times
-    # (kp2d_reference_px / S)^2, so a given error relative to the hand weighs the same at
-    # any image size and distance (gm_sigma_px stays in image pixels); None: image pixels
-    # as they are (the paper).
+    # The 2D weights hold for a hand of this many pixels or more: a track whose hand is
+    # S < kp2d_reference_px pixels (median keypoint-box diagonal, Evidence.hand_size_px)
+    # has its 2D term times (kp2d_reference_px / S)^2, so a given error relative to a small
+    # hand weighs what it weighs on a hand of the reference size; larger hands keep the
+    # weights in image pixels (gm_sigma_px stays in image pixels); None: image pixels for
+    # every hand (the paper).
     kp2d_reference_px: float | None = None
     overlap: int = 16  # frames shared by neighbouring prior windows (authors' code: 16)
     seed: int = 0
