@@ -73,14 +73,16 @@ def handedness_variants(base) -> dict:
 
 
 #: ``FitConfig.kp2d_reference_px`` values the tuning scripts try (hand sizes in pixels).
-KP2D_REFERENCE_PX = (150.0, 250.0, 350.0)
+KP2D_REFERENCE_PX = (150.0, 250.0, 350.0)  # 250: the default
 
 
 def kp2d_reference_variants(base) -> dict:
-    """``base`` with its 2D weights held for hands of each of ``KP2D_REFERENCE_PX`` pixels
-    and weighed up for smaller ones."""
-    return {f"2D weight up for hands under {s:g} px": dataclasses.replace(base, kp2d_reference_px=s)
-            for s in KP2D_REFERENCE_PX}
+    """``base`` with its 2D weights in image pixels (the default before) and held for hands
+    of each of ``KP2D_REFERENCE_PX`` pixels and weighed up for smaller ones."""
+    out = {"2D weight in image pixels (the default before)": dataclasses.replace(base, kp2d_reference_px=None)}
+    out.update({f"2D weight up for hands under {s:g} px": dataclasses.replace(base, kp2d_reference_px=s)
+                for s in KP2D_REFERENCE_PX})
+    return out
 
 
 def pick(variants: dict[str, T], patterns: Sequence[str] | None) -> dict[str, T]:

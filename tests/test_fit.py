@@ -186,6 +186,8 @@ def test_default_preset_documents_its_departures_from_the_paper():
     assert all("pose_residual" not in s.variables for s in preset("paper").stages)
     assert preset("default").handedness_ramp == preset("fast").handedness_ramp == (0.5, 0.9)
     assert preset("paper").handedness_ramp is None
+    assert preset("default").kp2d_reference_px == preset("fast").kp2d_reference_px == 250.0
+    assert preset("paper").kp2d_reference_px is None
 
 
 def test_pose_residual_runs_only_with_3d_landmarks(sim, model):
@@ -330,7 +332,7 @@ def test_2d_weight_for_a_reference_hand_size(sim, model):
     big = obs.replace(K=K2, keypoints2d_px=obs.keypoints2d_px * 2.0, image_size=tuple(2 * s for s in obs.image_size))
     size = Evidence.from_observations(obs).hand_size_px
     assert Evidence.from_observations(big).hand_size_px == pytest.approx(2.0 * size)
-    base = preset("fast", iterations=(5, 10))
+    base = dataclasses.replace(preset("fast", iterations=(5, 10)), kp2d_reference_px=None)  # image pixels
 
     def reprojection_px(config):
         motion = fit(obs, config=config, model=model).motion

@@ -36,7 +36,9 @@ drops the residual where the evidence has no 3D landmarks: ``without_pose_residu
 (issue 12) the local pose returned on frames without evidence is SLERP between the fitted
 poses either side (``DEFAULT_GAP_POSE``), not the prior's decode; and (issue 12) the
 objective weighs each frame's keypoints by the detector's certainty about the hand's side
-(``DEFAULT_HANDEDNESS_RAMP``; evidence without a handedness score is unchanged).
+(``DEFAULT_HANDEDNESS_RAMP``; evidence without a handedness score is unchanged); and (issue
+12) the 2D term of a hand smaller than ``DEFAULT_KP2D_REFERENCE_PX`` pixels is weighed up
+to what it would weigh on a hand of that size (larger hands keep image pixels).
 Iterations 100 + 150: as accurate as 150 + 250 and 400 + 400 on the measured sequences, and
 inside the 10 s budget for 300 frames (docs/fitting.md).
 
@@ -259,6 +261,14 @@ def default_stages(iterations: tuple[int, int] = DEFAULT_ITERATIONS) -> tuple[St
 #: untextured renders). Chosen on the video tuning clips and the rendered tuning split
 #: (docs/benchmarks.md, "Handedness certainty"), against ramps 0.6 -> 0.9 and 0.5 -> 0.75.
 DEFAULT_HANDEDNESS_RAMP = (0.5, 0.9)
+#: ``FitConfig.kp2d_reference_px`` of ``default`` and ``fast`` (issue 12; not in the paper):
+#: the 2D weights (0.05) hold for hands whose keypoint box is 250 px across or more; a
+#: smaller track's 2D term is times (250 / its hand size in px)^2. In image pixels one
+#: weight counts for little on the small hands of the shared ASL clips (55-83 px) and the
+#: renders (99-259 px); lighter weights for large hands let human_hand_video (318 px)
+#: drift off its hand, so those stay as they were. Chosen on the video and rendered tuning
+#: splits against 150 and 350 px (docs/benchmarks.md, "The 2D weight by hand size").
+DEFAULT_KP2D_REFERENCE_PX = 250.0
 
 
 def preset(name: str = "default", method: str = DEFAULT_METHOD, seed: int = 0,
@@ -278,7 +288,8 @@ def preset(name: str = "default", method: str = DEFAULT_METHOD, seed: int = 0,
         centre = "init"
     return FitConfig(stages=apply_method(stages, record), method=method, seed=seed, preset=name,
                      shape_prior_centre=centre, gap_pose="fitted" if name == "paper" else DEFAULT_GAP_POSE,
-                     handedness_ramp=None if name == "paper" else DEFAULT_HANDEDNESS_RAMP)
+                     handedness_ramp=None if name == "paper" else DEFAULT_HANDEDNESS_RAMP,
+                     kp2d_reference_px=None if name == "paper" else DEFAULT_KP2D_REFERENCE_PX)
 
 
 def without_pose_residual(config: FitConfig) -> FitConfig:
