@@ -346,7 +346,9 @@ def test_2d_weight_for_a_reference_hand_size(sim, model):
         same, _ = reprojection_px(dataclasses.replace(base, kp2d_reference_px=reference))
         torch.testing.assert_close(same.hand_pose, plain.hand_pose)
         torch.testing.assert_close(same.transl, plain.transl)
-    _, err_heavy = reprojection_px(dataclasses.replace(base, kp2d_reference_px=10.0 * size))
+    heavy, err_heavy = reprojection_px(dataclasses.replace(base, kp2d_reference_px=10.0 * size))
     assert err_heavy < 0.9 * err_plain
+    assert heavy.meta["kp2d_weight_scale"] == pytest.approx(100.0) and plain.meta["kp2d_weight_scale"] == 1.0
+    assert heavy.meta["hand_size_px"] == pytest.approx(size, abs=0.05)
     with pytest.raises(ValueError, match="kp2d_reference_px"):
         dataclasses.replace(base, kp2d_reference_px=0.0)

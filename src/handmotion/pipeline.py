@@ -154,6 +154,7 @@ def _track_summary(obs: Observations, res: FitResult) -> dict[str, Any]:
         "track": obs.track_id, "side": obs.side, "frames": obs.num_frames,
         "first_frame": int(obs.meta.get("first_frame", 0)),
         "detected_fraction": obs.detected_fraction, "init_source": res.init.source,
+        "hand_size_px": res.motion.meta["hand_size_px"], "kp2d_weight_scale": res.motion.meta["kp2d_weight_scale"],
         "stages": {s.name: {"seconds": round(s.seconds, 3), "iterations": len(s.history) - 1,
                             "restarts": s.restarts, "final_loss_terms": s.final} for s in res.stages},
     }

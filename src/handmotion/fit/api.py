@@ -118,10 +118,12 @@ def fit(
         objective_evidence = (evidence if config.handedness_ramp is None
                               else evidence.weighted_by_handedness(*config.handedness_ramp))
         params, reports = run_stages(objective_evidence, init, model, prior, config, progress=progress, dtype=dtype)
+    hand_size = objective_evidence.hand_size_px  # what the 2D term's factor used (FitConfig.kp2d_scale)
     motion = HandMotion(
         **{k: v.detach().cpu().to(torch.float64) for k, v in params.items()}, fps=obs.fps, side="right",
         valid=evidence.present, frame_confidence=evidence.confidence.mean(-1),
         meta={"fit_config": config_to_dict(config), "init_source": init.source, "track_id": obs.track_id,
+              "hand_size_px": round(hand_size, 1), "kp2d_weight_scale": round(config.kp2d_scale(hand_size), 3),
               "first_frame": int(obs.meta.get("first_frame", 0))},
     )
     if observations.side == "left":

@@ -140,6 +140,11 @@ class FitConfig:
     # None: the observations' confidence as it is.
     handedness_ramp: tuple[float, float] | None = None
 
+    def kp2d_scale(self, hand_size_px: float) -> float:
+        """The factor (>= 1) on the 2D term of a track whose hand is ``hand_size_px``
+        pixels (``kp2d_reference_px``)."""
+        return 1.0 if self.kp2d_reference_px is None else max(1.0, (self.kp2d_reference_px / hand_size_px) ** 2)
+
     def __post_init__(self) -> None:
         if self.shape_prior_centre not in ("zero", "init"):
             raise ValueError(f"shape_prior_centre must be 'zero' or 'init', got {self.shape_prior_centre!r}")

@@ -85,8 +85,7 @@ class _Problem:
         self.times_s = evidence.times_s  # the one time base (prior grid and smoothness), float64
         ev = evidence.to(dtype, self.device)
         self.K, self.keypoints, self.confidence = ev.K, ev.keypoints2d_px, ev.confidence
-        # factor (>= 1) on the 2D term of a hand smaller than FitConfig.kp2d_reference_px
-        self.kp2d_scale = 1.0 if config.kp2d_reference_px is None else max(1.0, (config.kp2d_reference_px / evidence.hand_size_px) ** 2)
+        self.kp2d_scale = config.kp2d_scale(evidence.hand_size_px)  # on the 2D term (>= 1; small hands)
         self.landmarks3d = ev.landmarks3d  # (T, 21, 3) metres or None
         self.rate = ev.frame_rate.to(dtype)  # (T-1,) 1/s between consecutive frames
         # (T,) frames with evidence (a confident keypoint); the others are gaps, bridged by
