@@ -85,6 +85,17 @@ def kp2d_reference_variants(base) -> dict:
     return out
 
 
+def gap_root_variants(base) -> dict:
+    """``base`` with the root over frames without evidence solved exactly
+    (``FitConfig.solve_gap_root``), with its translation smoothness in camera or in ray
+    coordinates (``FitConfig.transl_smooth_coords``)."""
+    solved = dataclasses.replace(base, solve_gap_root=True)
+    return {"root over gaps solved": solved,
+            "root over gaps solved, translation smoothness in ray coordinates": dataclasses.replace(
+                solved, transl_smooth_coords="ray"),
+            "translation smoothness in ray coordinates": dataclasses.replace(base, transl_smooth_coords="ray")}
+
+
 def pick(variants: dict[str, T], patterns: Sequence[str] | None) -> dict[str, T]:
     """The variants whose name contains one of ``patterns`` (None: all of them)."""
     return {k: v for k, v in variants.items() if patterns is None or any(p in k for p in patterns)}

@@ -109,6 +109,12 @@ class StageConfig:
 #: last). ``paper`` uses "fitted", ``default`` and ``fast`` ``DEFAULT_GAP_POSE``.
 GAP_POSES = ("fitted", "slerp")
 
+#: The coordinates of the translation's smoothness and acceleration terms: "camera"
+#: (camera-frame metres; the paper) or "ray" (the image-plane direction and log depth, in
+#: metres at the track's median initial depth: losses.ray_coordinates), so that a poorly
+#: seen depth does not bend the hand's path in the image where there is no evidence.
+TRANSL_SMOOTH_COORDS = ("camera", "ray")
+
 
 @dataclass(frozen=True)
 class FitConfig:
@@ -134,6 +140,10 @@ class FitConfig:
     preset: str = "custom"
     shape_prior_centre: str = "zero"  # "zero" (the paper: |betas|^2) or "init" (|betas - initial betas|^2)
     gap_pose: str = "fitted"  # the local pose returned on frames without evidence: GAP_POSES
+    transl_smooth_coords: str = "camera"  # of the translation smoothness terms: TRANSL_SMOOTH_COORDS
+    # after each stage, the orientation and translation of frames without evidence are
+    # replaced by the exact minimiser of the stage's smoothness terms there (fit/gaps.py)
+    solve_gap_root: bool = False
     num_threads: int | None = 1  # intra-op threads while fitting (handmotion/runtime.py); None: torch's setting
     # (lo, hi): keypoint confidence times a ramp of the detector's certainty about the
     # hand's side, max(s, 1 - s) of the handedness score s (0 at lo, 1 at hi; fit/evidence.py);
@@ -150,6 +160,8 @@ class FitConfig:
             raise ValueError(f"shape_prior_centre must be 'zero' or 'init', got {self.shape_prior_centre!r}")
         if self.gap_pose not in GAP_POSES:
             raise ValueError(f"gap_pose must be one of {GAP_POSES}, got {self.gap_pose!r}")
+        if self.transl_smooth_coords not in TRANSL_SMOOTH_COORDS:
+            raise ValueError(f"transl_smooth_coords must be one of {TRANSL_SMOOTH_COORDS}, got {self.transl_smooth_coords!r}")
         if self.method not in METHODS:
             raise ValueError(f"method must be one of {METHODS}, got {self.method!r}")
         if self.handedness_ramp is not None and not 0.5 <= self.handedness_ramp[0] < self.handedness_ramp[1] <= 1.0:

@@ -32,7 +32,7 @@ import torch
 from tqdm.auto import tqdm
 
 from handmotion.errors import FitDivergedError
-from handmotion.fit import losses
+from handmotion.fit import gaps, losses
 from handmotion.fit.config import FitConfig, StageConfig
 from handmotion.fit.evidence import Evidence
 from handmotion.fit.init import Initialization
@@ -97,6 +97,9 @@ class _Problem:
         self.init_present = init.present.to(self.device)
         self.orient_init = axis_angle_to_rotmat(m.global_orient)
         self.transl_init = m.transl.clone()
+        # the depth (m) at which ray coordinates are metres (FitConfig.transl_smooth_coords)
+        seen = self.transl_init[self.init_present, 2] if bool(self.init_present.any()) else self.transl_init[:, 2]
+        self.depth_ref = max(float(seen.median()), 0.05)
         self.pose_init_aa = m.hand_pose.clone()
         self.pose_init = axis_angle_to_rotmat(m.hand_pose)
         # centre of the shape prior: zero (the paper) or the initial estimate's shape
@@ -170,6 +173,25 @@ class _Problem:
             return pose_aa
         return fill_gaps_axis_angle(pose_aa, self.has_evidence, neighbours=self.gap_neighbours)
 
+    def solve_gap_root(self, stage: StageConfig) -> None:
+        """Replace the orientation and translation of the frames with neither evidence nor
+        an initial estimate by the minimiser of ``stage``'s smoothness terms there
+        (fit/gaps.py): SLERP of the orientation, a linear solve of the translation."""
+        free = ~self.has_evidence & ~self.init_present
+        if not bool(free.any()) or bool(free.all()):
+            return
+        w = stage.weights
+        with torch.no_grad():
+            if "transl" in stage.variables and (w.transl_smooth or w.transl_accel):
+                self.vars["transl"].copy_(gaps.solve_translation(
+                    self.vars["transl"], free, self.rate, w.transl_smooth, w.transl_accel,
+                    self.config.transl_smooth_coords, self.depth_ref))
+            if "global_orient" in stage.variables and w.orient_smooth:
+                rot6d = self.vars["global_orient"]
+                aa = rotmat_to_axis_angle(rot6d_to_rotmat(rot6d))
+                filled = gaps.solve_orientation(aa, free, self.rate)
+                rot6d.copy_(torch.where(free[:, None], rotmat_to_rot6d(axis_angle_to_rotmat(filled)), rot6d))
+
     def current(self, stage: StageConfig) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor]:
         orient = rot6d_to_rotmat(self.vars["global_orient"])
         return orient, self.pose(stage), self.vars["transl"], self.vars["betas"]
@@ -199,10 +221,11 @@ class _Problem:
             out["shape"] = losses.shape_prior_loss(betas - self.betas_centre)
         if w.orient_smooth:
             out["orient_smooth"] = losses.rotation_smoothness_loss(orient, self.rate)
+        path = transl if self.config.transl_smooth_coords == "camera" else losses.ray_coordinates(transl, self.depth_ref)
         if w.transl_smooth:
-            out["transl_smooth"] = losses.translation_smoothness_loss(transl, self.rate)
+            out["transl_smooth"] = losses.translation_smoothness_loss(path, self.rate)
         if w.transl_accel:
-            out["transl_accel"] = losses.translation_acceleration_loss(transl, self.rate)
+            out["transl_accel"] = losses.translation_acceleration_loss(path, self.rate)
         if w.prior and "latent" in stage.variables:
             out["prior"] = self.prior.latent_nll(self.vars["latent"]).mean()
         if "pose_residual" in stage.variables:
@@ -266,6 +289,8 @@ def _run_stage(problem: _Problem, stage: StageConfig, progress: bool) -> StageRe
     else:
         problem.restore(start_state)
         raise FitDivergedError(f"stage {stage.name} diverged {stage.max_restarts + 1} times; check the inputs (keypoints, K)")
+    if problem.config.solve_gap_root:
+        problem.solve_gap_root(stage)
     with torch.no_grad():
         final_terms = problem.terms(stage)
         report.history.append({"total": float(_weighted_total(final_terms, stage)), **{k: float(v) for k, v in final_terms.items()}})

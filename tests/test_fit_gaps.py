@@ -1,0 +1,108 @@
+"""The root over frames without evidence, solved exactly (fit/gaps.py), against the loss
+terms it minimises and against analytic cases."""
+
+from __future__ import annotations
+
+import numpy as np
+import torch
+
+from handmotion.fit import gaps, losses
+
+
+def _rate(T: int, seed: int = 0) -> torch.Tensor:
+    """(T-1,) uneven frame rates around 30 fps (1/s)."""
+    rng = np.random.default_rng(seed)
+    return torch.as_tensor(1.0 / (rng.uniform(0.8, 1.2, T - 1) / 30.0))
+
+
+def _terms(path: torch.Tensor, rate: torch.Tensor, wv: float, wa: float) -> torch.Tensor:
+    return wv * losses.translation_smoothness_loss(path, rate) + wa * losses.translation_acceleration_loss(path, rate)
+
+
+def test_smoothness_matrix_is_the_loss_terms():
+    """x^T Q x / 2 equals the weighted velocity and acceleration terms of fit/losses.py."""
+    T, rate = 17, _rate(17)
+    x = torch.randn(T, 3, dtype=torch.float64)
+    q = gaps.smoothness_matrix(rate.numpy(), 5.0, 0.1)
+    quadratic = 0.5 * float(np.einsum("td,td->", x.numpy(), q @ x.numpy()))
+    assert np.isclose(quadratic, float(_terms(x, rate, 5.0, 0.1)), rtol=1e-10)
+
+
+def test_solved_frames_are_the_minimiser_and_the_others_stay():
+    """The gradient of the terms vanishes on the solved frames; the fixed frames are unchanged."""
+    T, rate = 40, _rate(40, 1)
+    x = torch.randn(T, 3, dtype=torch.float64)
+    free = torch.zeros(T, dtype=torch.bool)
+    free[:3] = free[12:25] = free[37:] = True  # a gap at each end and one inside
+    out = gaps.solve_path(x, free, rate, 5.0, 0.1).requires_grad_(True)
+    _terms(out, rate, 5.0, 0.1).backward()
+    assert out.grad[free].abs().max() < 1e-9 * out.grad[~free].abs().max()
+    assert torch.equal(out.detach()[~free], x[~free])
+
+
+def test_velocity_alone_gives_the_straight_line():
+    """With the velocity term alone the minimiser is the straight line between the frames
+    either side, its steps in proportion to the squared time steps (the term is a mean of
+    squared per-step velocities: on even frames, linear in time), held past the last frame."""
+    T, rate = 20, _rate(20, 2)
+    x = torch.randn(T, 3, dtype=torch.float64)
+    free = torch.zeros(T, dtype=torch.bool)
+    free[5:11] = free[16:] = True
+    out = gaps.solve_path(x, free, rate, 1.0, 0.0)
+    dt2 = (1.0 / rate[4:11]) ** 2
+    a = (torch.cumsum(dt2, 0)[:-1] / dt2.sum())[:, None]
+    assert torch.allclose(out[5:11], (1 - a) * x[4] + a * x[11], atol=1e-10)
+    assert torch.allclose(out[16:], x[15].expand(4, 3), atol=1e-10)
+    even = torch.full((T - 1,), 30.0, dtype=torch.float64)
+    a = (torch.arange(1, 7, dtype=torch.float64) / 7)[:, None]
+    assert torch.allclose(gaps.solve_path(x, free, even, 1.0, 0.0)[5:11], (1 - a) * x[4] + a * x[11], atol=1e-10)
+
+
+def test_solved_orientation_minimises_its_smoothness_term():
+    """The solved orientations give a lower rotation smoothness term than SLERP in time and
+    than small random turns of them; the frames with evidence are unchanged."""
+    from handmotion.geometry.interpolate import fill_gaps_axis_angle
+    from handmotion.geometry.rotations import axis_angle_to_rotmat
+
+    T, rate = 24, _rate(24, 3)
+    gen = torch.Generator().manual_seed(0)
+    aa = torch.randn(T, 3, generator=gen, dtype=torch.float64)
+    free = torch.zeros(T, dtype=torch.bool)
+    free[6:15] = free[20:] = True
+    solved = gaps.solve_orientation(aa, free, rate)
+    assert torch.equal(solved[~free], aa[~free])
+
+    def term(r):
+        return float(losses.rotation_smoothness_loss(axis_angle_to_rotmat(r), rate))
+
+    best = term(solved)
+    times = torch.cat([torch.zeros(1, dtype=torch.float64), torch.cumsum(1.0 / rate, 0)])
+    assert best < term(fill_gaps_axis_angle(aa, ~free, times))
+    for _ in range(20):
+        turn = torch.where(free[:, None], 1e-3 * torch.randn(T, 3, generator=gen, dtype=torch.float64), 0.0)
+        moved = (axis_angle_to_rotmat(turn) @ axis_angle_to_rotmat(solved))
+        assert best <= float(losses.rotation_smoothness_loss(moved, rate)) + 1e-12
+
+
+def test_ray_coordinates_keep_a_still_hand_still_in_the_image():
+    """In ray coordinates the image-plane direction (x/z, y/z) of a hand that is still in
+    the image stays still over a gap whatever its depth does either side; in camera
+    coordinates a depth that moves at the gap's ends bends it."""
+    T = 30
+    rate = torch.full((T - 1,), 30.0, dtype=torch.float64)
+    z = torch.linspace(0.9, 1.1, T, dtype=torch.float64) + 0.05 * torch.sin(torch.linspace(0, 6, T, dtype=torch.float64))
+    transl = torch.stack([0.2 * z, -0.1 * z, z], -1)  # direction (0.2, -0.1) on every frame
+    free = torch.zeros(T, dtype=torch.bool)
+    free[10:20] = True
+    ray = gaps.solve_translation(transl, free, rate, 5.0, 0.1, "ray", 1.0)
+    assert torch.allclose(ray[:, :2] / ray[:, 2:], torch.tensor([0.2, -0.1], dtype=torch.float64).expand(T, 2), atol=1e-9)
+    assert torch.equal(ray[~free], transl[~free])
+    cam = gaps.solve_translation(transl, free, rate, 5.0, 0.1, "camera", 1.0)
+    assert torch.allclose(cam, gaps.solve_path(transl, free, rate, 5.0, 0.1))
+
+
+def test_nothing_to_solve_leaves_the_path():
+    x = torch.randn(10, 3, dtype=torch.float64)
+    rate = _rate(10)
+    for free in (torch.zeros(10, dtype=torch.bool), torch.ones(10, dtype=torch.bool)):
+        assert torch.equal(gaps.solve_path(x, free, rate, 5.0, 0.1), x)
