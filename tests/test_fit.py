@@ -352,3 +352,29 @@ def test_2d_weight_for_a_reference_hand_size(sim, model):
     assert heavy.meta["hand_size_px"] == pytest.approx(size, abs=0.05)
     with pytest.raises(ValueError, match="kp2d_reference_px"):
         dataclasses.replace(base, kp2d_reference_px=0.0)
+
+
+def test_solved_gap_root_is_the_minimiser_of_its_smoothness(sim, model):
+    """``solve_gap_root``: on the frames with neither evidence nor an initial estimate, the
+    returned translation and orientation are the minimiser of the last stage's smoothness
+    terms given the other frames (solving them again changes nothing); Adam alone leaves
+    them elsewhere."""
+    from handmotion.fit import gaps
+    from handmotion.fit.evidence import Evidence
+
+    obs = sim.observations
+    evidence = Evidence.from_observations(obs)
+    free = ~(evidence.confidence.sum(-1) > 0) & ~initialize(evidence, model).present
+    assert int(free.sum()) >= 5
+    base = preset("fast", iterations=(5, 20))
+    plain = fit(obs, config=base, model=model)
+    solved = fit(obs, config=dataclasses.replace(base, solve_gap_root=True), model=model)
+    w = base.stages[-1].weights
+    transl = solved.motion.transl
+    again = gaps.solve_path(transl, free, evidence.frame_rate, w.transl_smooth, w.transl_accel)
+    assert torch.allclose(again, transl, atol=1e-6)
+    orient = solved.motion.global_orient
+    assert torch.allclose(gaps.solve_orientation(orient, free, evidence.frame_rate), orient, atol=1e-5)
+    unsolved = gaps.solve_path(plain.motion.transl, free, evidence.frame_rate, w.transl_smooth, w.transl_accel)
+    assert (unsolved - plain.motion.transl)[free].abs().max() > 1e-4
+    assert preset("default").solve_gap_root is False and preset("paper").solve_gap_root is False

@@ -106,3 +106,6 @@ def test_nothing_to_solve_leaves_the_path():
     rate = _rate(10)
     for free in (torch.zeros(10, dtype=torch.bool), torch.ones(10, dtype=torch.bool)):
         assert torch.equal(gaps.solve_path(x, free, rate, 5.0, 0.1), x)
+    end = torch.zeros(10, dtype=torch.bool)
+    end[-4:] = True
+    assert torch.equal(gaps.solve_path(x, end, rate, 0.0, 0.0), x)  # no term: no unique minimiser
