@@ -86,14 +86,10 @@ def kp2d_reference_variants(base) -> dict:
 
 
 def gap_root_variants(base) -> dict:
-    """``base`` with the root over frames without evidence solved exactly
-    (``FitConfig.solve_gap_root``), with its translation smoothness in camera or in ray
-    coordinates (``FitConfig.transl_smooth_coords``)."""
-    solved = dataclasses.replace(base, solve_gap_root=True)
-    return {"root over gaps solved": solved,
-            "root over gaps solved, translation smoothness in ray coordinates": dataclasses.replace(
-                solved, transl_smooth_coords="ray"),
-            "translation smoothness in ray coordinates": dataclasses.replace(base, transl_smooth_coords="ray")}
+    """``base`` with the root over frames without evidence left to Adam (the default
+    before) and solved exactly (``FitConfig.solve_gap_root``)."""
+    return {"root over gaps left to Adam (the default before)": dataclasses.replace(base, solve_gap_root=False),
+            "root over gaps solved": dataclasses.replace(base, solve_gap_root=True)}
 
 
 def pick(variants: dict[str, T], patterns: Sequence[str] | None) -> dict[str, T]:

@@ -367,8 +367,8 @@ def test_solved_gap_root_is_the_minimiser_of_its_smoothness(sim, model):
     free = ~(evidence.confidence.sum(-1) > 0) & ~initialize(evidence, model).present
     assert int(free.sum()) >= 5
     base = preset("fast", iterations=(5, 20))
-    plain = fit(obs, config=base, model=model)
-    solved = fit(obs, config=dataclasses.replace(base, solve_gap_root=True), model=model)
+    plain = fit(obs, config=dataclasses.replace(base, solve_gap_root=False), model=model)
+    solved = fit(obs, config=base, model=model)
     w = base.stages[-1].weights
     transl = solved.motion.transl
     again = gaps.solve_path(transl, free, evidence.frame_rate, w.transl_smooth, w.transl_accel)
@@ -377,4 +377,4 @@ def test_solved_gap_root_is_the_minimiser_of_its_smoothness(sim, model):
     assert torch.allclose(gaps.solve_orientation(orient, free, evidence.frame_rate), orient, atol=1e-5)
     unsolved = gaps.solve_path(plain.motion.transl, free, evidence.frame_rate, w.transl_smooth, w.transl_accel)
     assert (unsolved - plain.motion.transl)[free].abs().max() > 1e-4
-    assert preset("default").solve_gap_root is False and preset("paper").solve_gap_root is False
+    assert preset("default").solve_gap_root and preset("fast").solve_gap_root and not preset("paper").solve_gap_root

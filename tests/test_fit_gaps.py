@@ -84,23 +84,6 @@ def test_solved_orientation_minimises_its_smoothness_term():
         assert best <= float(losses.rotation_smoothness_loss(moved, rate)) + 1e-12
 
 
-def test_ray_coordinates_keep_a_still_hand_still_in_the_image():
-    """In ray coordinates the image-plane direction (x/z, y/z) of a hand that is still in
-    the image stays still over a gap whatever its depth does either side; in camera
-    coordinates a depth that moves at the gap's ends bends it."""
-    T = 30
-    rate = torch.full((T - 1,), 30.0, dtype=torch.float64)
-    z = torch.linspace(0.9, 1.1, T, dtype=torch.float64) + 0.05 * torch.sin(torch.linspace(0, 6, T, dtype=torch.float64))
-    transl = torch.stack([0.2 * z, -0.1 * z, z], -1)  # direction (0.2, -0.1) on every frame
-    free = torch.zeros(T, dtype=torch.bool)
-    free[10:20] = True
-    ray = gaps.solve_translation(transl, free, rate, 5.0, 0.1, "ray", 1.0)
-    assert torch.allclose(ray[:, :2] / ray[:, 2:], torch.tensor([0.2, -0.1], dtype=torch.float64).expand(T, 2), atol=1e-9)
-    assert torch.equal(ray[~free], transl[~free])
-    cam = gaps.solve_translation(transl, free, rate, 5.0, 0.1, "camera", 1.0)
-    assert torch.allclose(cam, gaps.solve_path(transl, free, rate, 5.0, 0.1))
-
-
 def test_nothing_to_solve_leaves_the_path():
     x = torch.randn(10, 3, dtype=torch.float64)
     rate = _rate(10)

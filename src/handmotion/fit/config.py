@@ -38,7 +38,11 @@ poses either side (``DEFAULT_GAP_POSE``), not the prior's decode; and (issue 12)
 objective weighs each frame's keypoints by the detector's certainty about the hand's side
 (``DEFAULT_HANDEDNESS_RAMP``; evidence without a handedness score is unchanged); and (issue
 12) the 2D term of a hand smaller than ``DEFAULT_KP2D_REFERENCE_PX`` pixels is weighed up
-to what it would weigh on a hand of that size (larger hands keep image pixels).
+to what it would weigh on a hand of that size (larger hands keep image pixels); and (issue
+12) after each stage the orientation and translation over frames without evidence are
+solved exactly for the stage's smoothness terms (``solve_gap_root``, fit/gaps.py): Adam
+leaves a long gap's slow modes far from their minimiser, and the fitted hand then bulges
+away from its path where nothing is seen.
 Iterations 100 + 150: as accurate as 150 + 250 and 400 + 400 on the measured sequences, and
 inside the 10 s budget for 300 frames (docs/fitting.md).
 
@@ -109,12 +113,6 @@ class StageConfig:
 #: last). ``paper`` uses "fitted", ``default`` and ``fast`` ``DEFAULT_GAP_POSE``.
 GAP_POSES = ("fitted", "slerp")
 
-#: The coordinates of the translation's smoothness and acceleration terms: "camera"
-#: (camera-frame metres; the paper) or "ray" (the image-plane direction and log depth, in
-#: metres at the track's median initial depth: losses.ray_coordinates), so that a poorly
-#: seen depth does not bend the hand's path in the image where there is no evidence.
-TRANSL_SMOOTH_COORDS = ("camera", "ray")
-
 
 @dataclass(frozen=True)
 class FitConfig:
@@ -140,9 +138,9 @@ class FitConfig:
     preset: str = "custom"
     shape_prior_centre: str = "zero"  # "zero" (the paper: |betas|^2) or "init" (|betas - initial betas|^2)
     gap_pose: str = "fitted"  # the local pose returned on frames without evidence: GAP_POSES
-    transl_smooth_coords: str = "camera"  # of the translation smoothness terms: TRANSL_SMOOTH_COORDS
-    # after each stage, the orientation and translation of frames without evidence are
-    # replaced by the exact minimiser of the stage's smoothness terms there (fit/gaps.py)
+    # after each stage, the orientation and translation of frames with neither evidence nor
+    # an initial estimate are replaced by the exact minimiser of the stage's smoothness
+    # terms there (fit/gaps.py); False: what Adam left there (the paper)
     solve_gap_root: bool = False
     num_threads: int | None = 1  # intra-op threads while fitting (handmotion/runtime.py); None: torch's setting
     # (lo, hi): keypoint confidence times a ramp of the detector's certainty about the
@@ -160,8 +158,6 @@ class FitConfig:
             raise ValueError(f"shape_prior_centre must be 'zero' or 'init', got {self.shape_prior_centre!r}")
         if self.gap_pose not in GAP_POSES:
             raise ValueError(f"gap_pose must be one of {GAP_POSES}, got {self.gap_pose!r}")
-        if self.transl_smooth_coords not in TRANSL_SMOOTH_COORDS:
-            raise ValueError(f"transl_smooth_coords must be one of {TRANSL_SMOOTH_COORDS}, got {self.transl_smooth_coords!r}")
         if self.method not in METHODS:
             raise ValueError(f"method must be one of {METHODS}, got {self.method!r}")
         if self.handedness_ramp is not None and not 0.5 <= self.handedness_ramp[0] < self.handedness_ramp[1] <= 1.0:
@@ -306,7 +302,8 @@ def preset(name: str = "default", method: str = DEFAULT_METHOD, seed: int = 0,
     return FitConfig(stages=apply_method(stages, record), method=method, seed=seed, preset=name,
                      shape_prior_centre=centre, gap_pose="fitted" if name == "paper" else DEFAULT_GAP_POSE,
                      handedness_ramp=None if name == "paper" else DEFAULT_HANDEDNESS_RAMP,
-                     kp2d_reference_px=None if name == "paper" else DEFAULT_KP2D_REFERENCE_PX)
+                     kp2d_reference_px=None if name == "paper" else DEFAULT_KP2D_REFERENCE_PX,
+                     solve_gap_root=name != "paper")
 
 
 def without_pose_residual(config: FitConfig) -> FitConfig:

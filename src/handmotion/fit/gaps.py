@@ -16,12 +16,13 @@ bulged 10 cm in depth), so the fitter replaces the gap frames by it after each s
 
 from __future__ import annotations
 
+import warnings
+
 import numpy as np
 import scipy.sparse
 import scipy.sparse.linalg
 import torch
 
-from handmotion.fit import losses
 from handmotion.geometry.interpolate import fill_gaps_axis_angle
 
 
@@ -50,33 +51,24 @@ def solve_path(path: torch.Tensor, free: torch.Tensor, rate: torch.Tensor, veloc
     """(T, D) ``path`` with its ``free`` (T,) frames replaced by the minimiser of its
     smoothness terms (``smoothness_matrix``) given the other frames. Unchanged where no
     frame or every frame is free, or where the minimiser is not unique."""
-    if not bool(free.any()) or bool(free.all()) or path.shape[0] < 2:
+    if not bool(free.any()) or bool(free.all()) or path.shape[0] < 2 or not (velocity_weight or acceleration_weight):
         return path
     q = smoothness_matrix(rate.detach().cpu().double().numpy(), velocity_weight, acceleration_weight)
     f = free.cpu().numpy()
     g, o = np.flatnonzero(f), np.flatnonzero(~f)
     x = path.detach().cpu().double().numpy()
-    with np.errstate(all="ignore"):
-        solved = scipy.sparse.linalg.spsolve(q[g][:, g].tocsc(), -(q[g][:, o] @ x[o]))
+    with warnings.catch_warnings(), np.errstate(all="ignore"):
+        warnings.simplefilter("error", scipy.sparse.linalg.MatrixRankWarning)
+        try:
+            solved = scipy.sparse.linalg.spsolve(q[g][:, g].tocsc(), -(q[g][:, o] @ x[o]))
+        except scipy.sparse.linalg.MatrixRankWarning:
+            return path
     solved = np.asarray(solved).reshape(len(g), -1)
     if not np.isfinite(solved).all():
         return path
     out = path.detach().clone()
     out[torch.as_tensor(g, device=path.device)] = torch.as_tensor(solved, dtype=path.dtype, device=path.device)
     return out
-
-
-def solve_translation(transl: torch.Tensor, free: torch.Tensor, rate: torch.Tensor, velocity_weight: float,
-                      acceleration_weight: float, coords: str, depth_m: float) -> torch.Tensor:
-    """(T, 3) camera-frame translation (m) with its ``free`` frames solved in the
-    coordinates its smoothness terms use (``FitConfig.transl_smooth_coords``: "camera", or
-    "ray" at ``depth_m``, where the terms are quadratic too)."""
-    if coords == "camera":
-        return solve_path(transl, free, rate, velocity_weight, acceleration_weight)
-    q = solve_path(losses.ray_coordinates(transl, depth_m), free, rate, velocity_weight, acceleration_weight)
-    z = torch.exp(q[:, 2:] / depth_m)
-    out = torch.cat([q[:, :2] * z / depth_m, z], dim=-1)
-    return torch.where(free[:, None], out, transl)
 
 
 def solve_orientation(orient_aa: torch.Tensor, free: torch.Tensor, rate: torch.Tensor) -> torch.Tensor:

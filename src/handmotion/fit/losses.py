@@ -101,16 +101,6 @@ def translation_smoothness_loss(transl: torch.Tensor, rate: float | torch.Tensor
     return 0.5 * ((step * _per_step(rate, step)) ** 2).sum(-1).mean()
 
 
-def ray_coordinates(transl: torch.Tensor, depth_m: float, min_depth_m: float = 0.01) -> torch.Tensor:
-    """(T, 3) camera-frame translations (m) as ``depth_m * (x / z, y / z, log z)``: the
-    image-plane direction of the hand and its log depth, both in metres at ``depth_m``
-    (near the optical axis and at that depth a step is the same length as in camera
-    coordinates). A path smooth in these coordinates is smooth in the image whatever its
-    depth does. ``z`` is clamped to ``min_depth_m``."""
-    z = transl[:, 2:].clamp(min=min_depth_m)
-    return depth_m * torch.cat([transl[:, :2] / z, torch.log(z)], dim=-1)
-
-
 def translation_acceleration_loss(transl: torch.Tensor, rate: float | torch.Tensor) -> torch.Tensor:
     """Mean over the interior frames of ``|a_t|^2 / 2`` for (T, 3) translations (m^2/s^4),
     ``a_t`` the second difference over the local time steps (m/s^2); ``rate`` as in

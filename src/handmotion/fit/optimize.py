@@ -97,9 +97,6 @@ class _Problem:
         self.init_present = init.present.to(self.device)
         self.orient_init = axis_angle_to_rotmat(m.global_orient)
         self.transl_init = m.transl.clone()
-        # the depth (m) at which ray coordinates are metres (FitConfig.transl_smooth_coords)
-        seen = self.transl_init[self.init_present, 2] if bool(self.init_present.any()) else self.transl_init[:, 2]
-        self.depth_ref = max(float(seen.median()), 0.05)
         self.pose_init_aa = m.hand_pose.clone()
         self.pose_init = axis_angle_to_rotmat(m.hand_pose)
         # centre of the shape prior: zero (the paper) or the initial estimate's shape
@@ -183,9 +180,8 @@ class _Problem:
         w = stage.weights
         with torch.no_grad():
             if "transl" in stage.variables and (w.transl_smooth or w.transl_accel):
-                self.vars["transl"].copy_(gaps.solve_translation(
-                    self.vars["transl"], free, self.rate, w.transl_smooth, w.transl_accel,
-                    self.config.transl_smooth_coords, self.depth_ref))
+                self.vars["transl"].copy_(gaps.solve_path(self.vars["transl"], free, self.rate, w.transl_smooth,
+                                                          w.transl_accel))
             if "global_orient" in stage.variables and w.orient_smooth:
                 rot6d = self.vars["global_orient"]
                 aa = rotmat_to_axis_angle(rot6d_to_rotmat(rot6d))
@@ -221,11 +217,10 @@ class _Problem:
             out["shape"] = losses.shape_prior_loss(betas - self.betas_centre)
         if w.orient_smooth:
             out["orient_smooth"] = losses.rotation_smoothness_loss(orient, self.rate)
-        path = transl if self.config.transl_smooth_coords == "camera" else losses.ray_coordinates(transl, self.depth_ref)
         if w.transl_smooth:
-            out["transl_smooth"] = losses.translation_smoothness_loss(path, self.rate)
+            out["transl_smooth"] = losses.translation_smoothness_loss(transl, self.rate)
         if w.transl_accel:
-            out["transl_accel"] = losses.translation_acceleration_loss(path, self.rate)
+            out["transl_accel"] = losses.translation_acceleration_loss(transl, self.rate)
         if w.prior and "latent" in stage.variables:
             out["prior"] = self.prior.latent_nll(self.vars["latent"]).mean()
         if "pose_residual" in stage.variables:
