@@ -21,7 +21,6 @@ import numpy as np
 
 from handmotion.evaluate import real_motion as rm
 from handmotion.evaluate import video_protocol as vp
-from handmotion.evaluate.video_clips import cached_detections, occluder_over
 from handmotion.fit.evidence import Evidence
 from handmotion.motion.datasets.trajectories import LEAP_VALIDATION_RECORDINGS
 from handmotion.observe.detect import resolve_intrinsics, track_observations
@@ -40,17 +39,10 @@ def clip_path(name: str) -> Path:
 def video_sizes(name: str, cache: str) -> list[float]:
     """Hand sizes (px) of the occluded clip's tracks of at least ``MIN_FIT_FRAMES`` frames."""
     path = clip_path(name)
-    clean, times = cached_detections(path, None, vp.DETECTOR_OPTIONS, cache)
-    refs = vp._reference(vp._linker(clean, times), len(clean))
-    fps = float((len(clean) - 1) / (times[-1] - times[0]))
-    target = int(np.argmax([r.present.sum() for r in refs]))
-    kp = refs[target].keypoints2d_px
-    occluder = occluder_over(np.concatenate([kp.min(1), kp.max(1)], -1), refs[target].present,
-                             *vp.cover_window(refs[target], fps))
-    occluded, _ = cached_detections(path, occluder, vp.DETECTOR_OPTIONS, cache, False, vp.TTA_VIEWS)
+    clip = vp.covered_clip(path, cache, vp.TTA_VIEWS)
     info = probe_video(path)
     K, _ = resolve_intrinsics(None, info.width, info.height)
-    obs = [track_observations(t, times, info, K, {}) for t in vp._linker(occluded, times)]
+    obs = [track_observations(t, clip.times, info, K, {}) for t in clip.tracks()]
     return [Evidence.from_observations(o).hand_size_px for o in obs if o.num_frames >= vp.MIN_FIT_FRAMES]
 
 

@@ -135,31 +135,76 @@ def _fit_hands(tracks: Sequence[Track], times: np.ndarray, path: Path, config, m
     return hands, notes
 
 
+@dataclasses.dataclass(frozen=True)
+class CoveredClip:
+    """One clip as the protocol sees it: ``times`` (n,) s, the clean clip's ``refs``, the
+    covered hand ``target`` (index into ``refs``), the occluder's ``window`` (first frame,
+    frames) and ``occluder``, and the occluded clip's detections ``occluded`` (n lists)."""
+
+    times: np.ndarray
+    refs: list[RefHand]
+    target: int
+    window: tuple[int, int]
+    occluder: Any
+    occluded: list
+
+    @property
+    def frames(self) -> int:
+        return len(self.times)
+
+    @property
+    def fps(self) -> float:
+        return float((len(self.times) - 1) / (self.times[-1] - self.times[0]))
+
+    def tracks(self, linker: Linker = _linker) -> list[Track]:
+        """The occluded clip's tracks (``linker``: the tracker)."""
+        return linker(self.occluded, self.times)
+
+    @property
+    def boxes(self) -> dict[int, Any]:
+        """Frame -> the occluder's box on it."""
+        return {self.occluder.first_frame + k: b for k, b in enumerate(self.occluder.boxes_px)}
+
+
+def covered_clip(path: Path, cache_dir: str | os.PathLike | None, tta_views: int | None,
+                 progress: bool = False) -> CoveredClip | str:
+    """Steps 1-3 of the protocol up to the fit for one clip (detections cached), or why the
+    clip is skipped."""
+    clean, times = cached_detections(path, None, DETECTOR_OPTIONS, cache_dir, progress)
+    refs = _reference(_linker(clean, times), len(clean))
+    if not refs:
+        return "no hand in the clean clip"
+    fps = float((len(clean) - 1) / (times[-1] - times[0]))
+    target = int(np.argmax([r.present.sum() for r in refs]))
+    window = cover_window(refs[target], fps)
+    if window is None:
+        return "no hand track long enough for a 0.5 s cover"
+    kp = refs[target].keypoints2d_px
+    occluder = occluder_over(np.concatenate([kp.min(1), kp.max(1)], -1), refs[target].present, *window)
+    occluded, _ = cached_detections(path, occluder, DETECTOR_OPTIONS, cache_dir, progress, tta_views)
+    return CoveredClip(times, refs, target, window, occluder, occluded)
+
+
+def fit_clip(path: Path, clip: CoveredClip, config, models, prior,
+             linker: Linker = _linker) -> tuple[list[FitHand], list[dict[str, Any]]]:
+    """Every track of the occluded clip fitted and projected (step 3)."""
+    return _fit_hands(clip.tracks(linker), clip.times, path, config, models, prior, clip.frames)
+
+
 def run_clip(path: Path, config, models, prior, cache_dir: str | os.PathLike | None, tta_views: int | None,
              linker: Linker = _linker, progress: bool = False) -> dict[str, Any]:
     """Every score of one clip (``video_scores.score_clip``) plus what was run. ``linker``
     tracks the occluded clip (the reference always uses ``link_tracks``); ``tta_views``:
     the occluded clip's keypoint confidence (``video_clips.cached_detections``)."""
-    clean, times = cached_detections(path, None, DETECTOR_OPTIONS, cache_dir, progress)
-    n = len(clean)
-    ref_tracks = _linker(clean, times)
-    refs = _reference(ref_tracks, n)
-    if not refs:
-        return {"clip": clip_name(path), "skipped": "no hand in the clean clip"}
-    fps = float((n - 1) / (times[-1] - times[0]))
-    target = int(np.argmax([r.present.sum() for r in refs]))
-    window = cover_window(refs[target], fps)
-    if window is None:
-        return {"clip": clip_name(path), "skipped": "no hand track long enough for a 0.5 s cover"}
-    kp = refs[target].keypoints2d_px
-    occluder = occluder_over(np.concatenate([kp.min(1), kp.max(1)], -1), refs[target].present, *window)
-    occluded, _ = cached_detections(path, occluder, DETECTOR_OPTIONS, cache_dir, progress, tta_views)
+    clip = covered_clip(path, cache_dir, tta_views, progress)
+    if isinstance(clip, str):
+        return {"clip": clip_name(path), "skipped": clip}
     t0 = time.perf_counter()
-    fits, notes = _fit_hands(linker(occluded, times), times, path, config, models, prior, n)
-    boxes = {occluder.first_frame + k: b for k, b in enumerate(occluder.boxes_px)}
-    scores = score_clip(refs, fits, boxes)
-    return {"clip": clip_name(path), "frames": n, "fps": round(fps, 3), "covered_hand": target,
-            "cover": {"first_frame": window[0], "frames": window[1], "seconds": round(window[1] / fps, 3)},
+    fits, notes = fit_clip(path, clip, config, models, prior, linker)
+    scores = score_clip(clip.refs, fits, clip.boxes)
+    first, frames = clip.window
+    return {"clip": clip_name(path), "frames": clip.frames, "fps": round(clip.fps, 3), "covered_hand": clip.target,
+            "cover": {"first_frame": first, "frames": frames, "seconds": round(frames / clip.fps, 3)},
             "tracks": notes, "fit_seconds": round(time.perf_counter() - t0, 2), **scores}
 
 
