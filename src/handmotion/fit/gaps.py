@@ -9,9 +9,9 @@ evidence, has a closed form: for the translation a sparse linear solve, for the
 orientation SLERP between the nearest frames with evidence (held past the first and last)
 at steps in proportion to the squared time steps (the term is a mean of squared per-step
 velocities; on evenly spaced frames this is SLERP in time). Adam leaves the slow, low-frequency part of a long
-gap far from that minimiser in a few hundred iterations (a 1 s cover of a still hand
-bulged 10 cm in depth), so the fitter replaces the gap frames by it after each stage
-(``FitConfig.solve_gap_root``).
+gap far from that minimiser in a few hundred iterations (over a 1 s cover of a still
+hand the wrist's depth fell 10 cm and came back: benchmarks/gap_root.py), so the fitter
+replaces the gap frames by it after each stage (``FitConfig.solve_gap_root``).
 """
 
 from __future__ import annotations
