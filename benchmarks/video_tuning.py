@@ -54,7 +54,7 @@ def main() -> None:
     args = ap.parse_args()
     clips = TUNE_CLIPS + (REPORT_CLIPS if args.report else ())
     print("| variant | clips | covered: fit / interp. (ratio) | open: mean / median | jumps above ref. (largest excess) | "
-          "phantom | double | flexion r | s |\n| --- | --- | --- | --- | --- | ---: | ---: | ---: | ---: |")
+          "faster than allowed | phantom | double | flexion r | s |\n| --- | --- | --- | --- | --- | --- | ---: | ---: | ---: | ---: |")
     for name, config in pick(variants(), args.variants).items():
         t0 = time.perf_counter()
         report = run_video_protocol(VideoSettings(clips=clips), cache_dir=args.cache, config=config)
@@ -62,6 +62,7 @@ def main() -> None:
             print(f"| {name} | {split.split(' ')[0]} | {s['covered_fit']:.3f} / {s['covered_interp']:.3f} "
                   f"({s['covered_ratio']:.2f}) | {s['open']:.3f} / {s['open_median']:.3f} | "
                   f"{s['hands_jump_above_reference']} of {s['fitted_hands']} ({s['max_jump_excess']:.3f}) | "
+                  f"{s['hands_faster_than_allowed']} of {s['fitted_hands']} | "
                   f"{s['phantom_frames']} | {s['double_frames']} | {s['flexion_correlation_mean']:.2f} | "
                   f"{time.perf_counter() - t0:.0f} |", flush=True)
 

@@ -97,6 +97,42 @@ def test_scores_on_hand_made_cases() -> None:
     assert jump[0]["reference"] == pytest.approx(5.0 / size) and jump[0]["fit"] == pytest.approx(15.0 / size)
 
 
+def test_jumps_inside_a_reference_gap_are_allowed_a_minimum_jerk_peak() -> None:
+    """The reference moves 5 px per frame, then covers 60 px over a 6-frame detection gap
+    (10 px per frame on average). A fit that crosses the gap rest-to-rest with a 16 px
+    step exceeds the reference's largest move (the first score) but not 1.875 x 10 px (the
+    second); one with a 22 px step exceeds both; outside the gap 6 px is too fast."""
+    centers = [(100.0 + 5 * f, 200.0) for f in range(10)]
+    centers += [(centers[-1][0] + 10 * k, 200.0) for k in range(1, 7)]
+    centers += [(centers[-1][0] + 5 * k, 200.0) for k in range(1, 10)]
+    present = np.ones(len(centers), dtype=bool)
+    present[10:15] = False  # frames 9 -> 15 span 60 px
+    ref = ref_hand(centers, present)
+    size = ref.size_px
+
+    def fit_with(steps_in_gap, late_step=5.0):
+        x = [100.0 + 5 * f for f in range(10)]
+        for d in steps_in_gap:
+            x.append(x[-1] + d)
+        while len(x) < len(centers):
+            x.append(x[-1] + late_step)
+        kp = ref.keypoints2d_px.copy()
+        kp[:, 0] = np.stack([np.array(x), np.full(len(x), 200.0)], -1)  # the wrist
+        return fit_hand(kp)
+
+    def jump(fh):
+        (j,) = score_clip([ref], [fh], {})["jumps"]
+        return j
+
+    smooth = jump(fit_with([4, 8, 12, 16, 12, 8]))  # 60 px, peak 16
+    assert smooth["fit"] == pytest.approx(16 / size) and smooth["reference"] == pytest.approx(10 / size)
+    assert smooth["excess_over_allowed"] == pytest.approx(0.0, abs=1e-9)  # its 5 px steps are the reference's
+    fast = jump(fit_with([2, 4, 22, 22, 6, 4]))
+    assert fast["excess_over_allowed"] == pytest.approx((22 - 18.75) / size)
+    late = jump(fit_with([4, 8, 12, 16, 12, 8], late_step=6.0))
+    assert late["excess_over_allowed"] == pytest.approx(1 / size)
+
+
 def test_quick_video_protocol_on_a_shared_clip(shared_data, request) -> None:
     """One clip (``QUICK``: 'hungry', two hands, 49 frames), fast preset: every score is
     finite; the front-end targets hold (one track per hand, no double or phantom frames)

@@ -41,7 +41,7 @@ from handmotion.evaluate.video_clips import (
     clip_name,
     occluder_over,
 )
-from handmotion.evaluate.video_scores import FitHand, RefHand, flexion_correlation, score_clip
+from handmotion.evaluate.video_scores import MIN_JERK_PEAK, FitHand, RefHand, flexion_correlation, score_clip
 from handmotion.hand.joints import OPENPOSE_JOINT_NAMES
 from handmotion.observe.detection import HandDetection
 from handmotion.observe.tracking import MIN_FIT_FRAMES, Track, link_tracks
@@ -244,6 +244,9 @@ def summarize(clips: Sequence[dict[str, Any]]) -> dict[str, Any]:
         "phantom_frames": sum(c["phantom_frames"] for c in done),
         "max_jump_excess": max((j["fit"] - j["reference"] for j in jumps), default=None),
         "hands_jump_above_reference": sum(j["fit"] > j["reference"] for j in jumps), "fitted_hands": len(jumps),
+        "hands_faster_than_allowed": sum((j["excess_over_allowed"] or 0.0) > 0 for j in jumps),
+        "max_excess_over_allowed": max((j["excess_over_allowed"] for j in jumps if j["excess_over_allowed"] is not None),
+                                       default=None),
         "flexion_correlation": corr, "flexion_correlation_mean": _mean(finite),
     }
 
@@ -304,6 +307,9 @@ def render_markdown(report: dict[str, Any]) -> str:
             f"| phantom frames (fitted hand where the clean clip shows none) | {s['phantom_frames']} | 0 |",
             f"| fitted tracks whose largest wrist jump exceeds the reference's | {s['hands_jump_above_reference']} of "
             f"{s['fitted_hands']} (largest excess {_fmt(s['max_jump_excess'])}) | 0 |",
+            f"| fitted tracks moving faster than the reference allows (its largest move; inside its detection gaps "
+            f"{MIN_JERK_PEAK:g}x their average, the peak of a minimum-jerk move) | {s['hands_faster_than_allowed']} of "
+            f"{s['fitted_hands']} (largest excess {_fmt(s['max_excess_over_allowed'])}) | - |",
             f"| finger flexion correlation, fit vs detector (mean) | {_fmt(s['flexion_correlation_mean'], '{:.2f}')} "
             f"({corr}) | high |", ""]
     lines += ["Per clip:", "", markdown_table([_clip_row(c) for c in report["clips"]], CLIP_COLUMNS, "clip"), ""]

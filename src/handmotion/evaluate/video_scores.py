@@ -44,6 +44,11 @@ Definitions (constants below):
 - *jump*: the largest frame-to-frame move of the fitted wrist (hand sizes) against the
   largest per-frame move of the reference wrist; a move across a detection gap of the
   reference counts as its per-frame average (the distance over the frames it spans).
+  A per-frame average is no bound on the fastest frame of a smooth move that starts and
+  ends slower, so a second score allows each step of the fit the reference's largest
+  move between consecutive detections and, inside a detection gap of the reference, at
+  least ``MIN_JERK_PEAK`` times the gap's average (*excess over what the reference
+  allows*).
 - *flexion*: per finger, the sum of the angles between consecutive 3D bones (wrist to
   MCP, MCP to PIP, PIP to DIP, DIP to tip; thumb from its CMC), for the fitted joints and
   the detector's 3D landmarks, on confident open frames; the Pearson correlation per
@@ -66,6 +71,9 @@ PHANTOM_RADIUS = 1.0
 CONFIDENT_SCORE = 0.8
 #: A hand's frame is covered when at least this fraction of its reference keypoints is hidden.
 COVERED_FRACTION = 0.5
+#: Peak over average speed of a minimum-jerk move from rest to rest (Flash & Hogan 1985,
+#: "The coordination of arm movements"): what a gap of the reference allows a fitted step.
+MIN_JERK_PEAK = 1.875
 
 _J = {name: i for i, name in enumerate(OPENPOSE_JOINT_NAMES)}
 WRIST = _J["wrist"]
@@ -223,11 +231,19 @@ def score_clip(refs: list[RefHand], fits: list[FitHand], boxes: dict[int, tuple[
         if p is None:
             continue
         steps = np.flatnonzero(fh.drawn[1:] & fh.drawn[:-1])
-        fit_jump = np.linalg.norm(np.diff(fh.keypoints2d_px[:, WRIST], axis=0)[steps], axis=-1).max(initial=0.0)
+        fit_moves = np.linalg.norm(np.diff(fh.keypoints2d_px[:, WRIST], axis=0), axis=-1)  # (n-1,) px
+        fit_jump = fit_moves[steps].max(initial=0.0)
         seen = np.flatnonzero(refs[p].present)
-        moves = np.linalg.norm(np.diff(refs[p].keypoints2d_px[seen, WRIST], axis=0), axis=-1) / np.diff(seen)
+        spans = np.diff(seen)
+        moves = np.linalg.norm(np.diff(refs[p].keypoints2d_px[seen, WRIST], axis=0), axis=-1) / spans
         ref_jump = moves.max(initial=0.0)
-        jumps.append({"hand": p, "fit": float(fit_jump / sizes[p]), "reference": float(ref_jump / sizes[p])})
+        allowed = np.full(n - 1, moves[spans == 1].max(initial=0.0))  # px per step
+        for i in np.flatnonzero(spans > 1):
+            gap = slice(seen[i], seen[i + 1])
+            allowed[gap] = np.maximum(allowed[gap], MIN_JERK_PEAK * moves[i])
+        excess = (fit_moves[steps] - allowed[steps]).max(initial=-np.inf)
+        jumps.append({"hand": p, "fit": float(fit_jump / sizes[p]), "reference": float(ref_jump / sizes[p]),
+                      "excess_over_allowed": float(excess / sizes[p]) if steps.size else None})
     return {
         "hands": len(refs), "hand_size_px": [round(s, 1) for s in sizes], "fitted_tracks": len(fits),
         "identity": identity, "tracks_per_hand": tracks_per_hand,
