@@ -85,11 +85,20 @@ def kp2d_reference_variants(base) -> dict:
     return out
 
 
+#: ``FitConfig.gap_transl_accel`` values the tuning scripts try (the stages' weight is 0.1).
+GAP_TRANSL_ACCEL = (0.3, 1.0, 3.0)
+
+
 def gap_root_variants(base) -> dict:
     """``base`` with the root over frames without evidence left to Adam (the default
-    before) and solved exactly (``FitConfig.solve_gap_root``)."""
-    return {"root over gaps left to Adam (the default before)": dataclasses.replace(base, solve_gap_root=False),
-            "root over gaps solved": dataclasses.replace(base, solve_gap_root=True)}
+    before), solved exactly (``FitConfig.solve_gap_root``), and solved with each of
+    ``GAP_TRANSL_ACCEL`` as its acceleration weight (``FitConfig.gap_transl_accel``)."""
+    out = {"root over gaps left to Adam (the default before)": dataclasses.replace(base, solve_gap_root=False),
+           "root over gaps solved": dataclasses.replace(base, solve_gap_root=True)}
+    for w in GAP_TRANSL_ACCEL:
+        out[f"root over gaps solved, gap acceleration weight {w:g}"] = dataclasses.replace(
+            base, solve_gap_root=True, gap_transl_accel=w)
+    return out
 
 
 def pick(variants: dict[str, T], patterns: Sequence[str] | None) -> dict[str, T]:

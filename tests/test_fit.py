@@ -377,4 +377,8 @@ def test_solved_gap_root_is_the_minimiser_of_its_smoothness(sim, model):
     assert torch.allclose(gaps.solve_orientation(orient, free, evidence.frame_rate), orient, atol=1e-5)
     unsolved = gaps.solve_path(plain.motion.transl, free, evidence.frame_rate, w.transl_smooth, w.transl_accel)
     assert (unsolved - plain.motion.transl)[free].abs().max() > 1e-4
+    heavy = fit(obs, config=dataclasses.replace(base, gap_transl_accel=3.0), model=model).motion.transl
+    assert torch.allclose(gaps.solve_path(heavy, free, evidence.frame_rate, w.transl_smooth, 3.0), heavy, atol=1e-6)
+    assert not torch.allclose(gaps.solve_path(heavy, free, evidence.frame_rate, w.transl_smooth, w.transl_accel),
+                              heavy, atol=1e-4)
     assert preset("default").solve_gap_root and preset("fast").solve_gap_root and not preset("paper").solve_gap_root

@@ -142,6 +142,9 @@ class FitConfig:
     # an initial estimate are replaced by the exact minimiser of the stage's smoothness
     # terms there (fit/gaps.py); False: what Adam left there (the paper)
     solve_gap_root: bool = False
+    # the translation acceleration weight of that solve (None: the stage's transl_accel);
+    # it sets how far a hand keeps its speed into a gap, apart from the frames with evidence
+    gap_transl_accel: float | None = None
     num_threads: int | None = 1  # intra-op threads while fitting (handmotion/runtime.py); None: torch's setting
     # (lo, hi): keypoint confidence times a ramp of the detector's certainty about the
     # hand's side, max(s, 1 - s) of the handedness score s (0 at lo, 1 at hi; fit/evidence.py);
@@ -162,6 +165,8 @@ class FitConfig:
             raise ValueError(f"method must be one of {METHODS}, got {self.method!r}")
         if self.handedness_ramp is not None and not 0.5 <= self.handedness_ramp[0] < self.handedness_ramp[1] <= 1.0:
             raise ValueError(f"handedness_ramp must be (lo, hi) with 0.5 <= lo < hi <= 1, got {self.handedness_ramp}")
+        if self.gap_transl_accel is not None and not self.gap_transl_accel >= 0:
+            raise ValueError(f"gap_transl_accel must be >= 0 or None, got {self.gap_transl_accel}")
         if self.kp2d_reference_px is not None and not self.kp2d_reference_px > 0:
             raise ValueError(f"kp2d_reference_px must be > 0 or None, got {self.kp2d_reference_px}")
         if self.overlap < 0:

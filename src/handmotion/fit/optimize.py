@@ -173,15 +173,16 @@ class _Problem:
     def solve_gap_root(self, stage: StageConfig) -> None:
         """Replace the orientation and translation of the frames with neither evidence nor
         an initial estimate by the minimiser of ``stage``'s smoothness terms there
-        (fit/gaps.py): SLERP of the orientation, a linear solve of the translation."""
+        (fit/gaps.py): SLERP of the orientation, a linear solve of the translation (its
+        acceleration weight ``FitConfig.gap_transl_accel`` where set)."""
         free = ~self.has_evidence & ~self.init_present
         if not bool(free.any()) or bool(free.all()):
             return
         w = stage.weights
         with torch.no_grad():
             if "transl" in stage.variables and (w.transl_smooth or w.transl_accel):
-                self.vars["transl"].copy_(gaps.solve_path(self.vars["transl"], free, self.rate, w.transl_smooth,
-                                                          w.transl_accel))
+                accel = w.transl_accel if self.config.gap_transl_accel is None else self.config.gap_transl_accel
+                self.vars["transl"].copy_(gaps.solve_path(self.vars["transl"], free, self.rate, w.transl_smooth, accel))
             if "global_orient" in stage.variables and w.orient_smooth:
                 rot6d = self.vars["global_orient"]
                 aa = rotmat_to_axis_angle(rot6d_to_rotmat(rot6d))
