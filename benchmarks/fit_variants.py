@@ -85,8 +85,9 @@ def kp2d_reference_variants(base) -> dict:
     return out
 
 
-#: ``FitConfig.gap_transl_accel`` values the tuning scripts try (the stages' weight is 0.1).
-GAP_TRANSL_ACCEL = (0.3, 1.0, 3.0)
+#: ``FitConfig.gap_transl_accel`` values the tuning scripts try (the stages' weight is 0.1;
+#: 3: the default).
+GAP_TRANSL_ACCEL = (0.3, 1.0, 3.0, 10.0, 30.0)
 
 
 def gap_root_variants(base) -> dict:
@@ -94,7 +95,8 @@ def gap_root_variants(base) -> dict:
     before), solved exactly (``FitConfig.solve_gap_root``), and solved with each of
     ``GAP_TRANSL_ACCEL`` as its acceleration weight (``FitConfig.gap_transl_accel``)."""
     out = {"root over gaps left to Adam (the default before)": dataclasses.replace(base, solve_gap_root=False),
-           "root over gaps solved": dataclasses.replace(base, solve_gap_root=True)}
+           "root over gaps solved, at the stages' acceleration weight": dataclasses.replace(
+               base, solve_gap_root=True, gap_transl_accel=None)}
     for w in GAP_TRANSL_ACCEL:
         out[f"root over gaps solved, gap acceleration weight {w:g}"] = dataclasses.replace(
             base, solve_gap_root=True, gap_transl_accel=w)

@@ -36,7 +36,7 @@ def variants() -> dict[str, object]:
     out["learning rate 0.7x every 200, acceleration 0 (main before issue 12's video work)"] = replace_schedule(
         replace_stage(base, None, transl_accel=0.0), lr_step=200, lr_gamma=0.7)
     out["learning rate halved every 25 iterations"] = replace_schedule(base, lr_step=25, lr_gamma=0.5)
-    out["shipped default (acceleration 0.1, learning rate halved every 50 iterations, pose residual 10 / 3, 3D weight 1e5, handedness ramp 0.5 -> 0.9, 2D weight up for hands under 250 px, root over gaps solved)"] = base
+    out["shipped default (acceleration 0.1, learning rate halved every 50 iterations, pose residual 10 / 3, 3D weight 1e5, handedness ramp 0.5 -> 0.9, 2D weight up for hands under 250 px, root over gaps solved, gap acceleration 3)"] = base
     for w in (0.02, 0.1, 0.2, 0.5):
         out[f"2D weight {w:g} in stage 2"] = replace_stage(base, "stage2", kp2d=w)
     out.update(residual_variants(base))

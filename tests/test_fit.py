@@ -366,7 +366,7 @@ def test_solved_gap_root_is_the_minimiser_of_its_smoothness(sim, model):
     evidence = Evidence.from_observations(obs)
     free = ~(evidence.confidence.sum(-1) > 0) & ~initialize(evidence, model).present
     assert int(free.sum()) >= 5
-    base = preset("fast", iterations=(5, 20))
+    base = dataclasses.replace(preset("fast", iterations=(5, 20)), gap_transl_accel=None)  # the stages' weight
     plain = fit(obs, config=dataclasses.replace(base, solve_gap_root=False), model=model)
     solved = fit(obs, config=base, model=model)
     w = base.stages[-1].weights
@@ -382,3 +382,4 @@ def test_solved_gap_root_is_the_minimiser_of_its_smoothness(sim, model):
     assert not torch.allclose(gaps.solve_path(heavy, free, evidence.frame_rate, w.transl_smooth, w.transl_accel),
                               heavy, atol=1e-4)
     assert preset("default").solve_gap_root and preset("fast").solve_gap_root and not preset("paper").solve_gap_root
+    assert preset("default").gap_transl_accel == preset("fast").gap_transl_accel == 3.0

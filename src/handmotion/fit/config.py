@@ -42,7 +42,8 @@ to what it would weigh on a hand of that size (larger hands keep image pixels); 
 12) after each stage the orientation and translation over frames without evidence are
 solved exactly for the stage's smoothness terms (``solve_gap_root``, fit/gaps.py): Adam
 leaves a long gap's slow modes far from their minimiser, and the fitted hand then bulges
-away from its path where nothing is seen.
+away from its path where nothing is seen; that solve weighs the translation's acceleration
+by ``DEFAULT_GAP_TRANSL_ACCEL``, so a hand keeps its speed into a gap.
 Iterations 100 + 150: as accurate as 150 + 250 and 400 + 400 on the measured sequences, and
 inside the 10 s budget for 300 frames (docs/fitting.md).
 
@@ -287,6 +288,13 @@ DEFAULT_HANDEDNESS_RAMP = (0.5, 0.9)
 #: drift off its hand, so those stay as they were. Chosen on the video and rendered tuning
 #: splits against 150 and 350 px (docs/benchmarks.md, "The 2D weight by hand size").
 DEFAULT_KP2D_REFERENCE_PX = 250.0
+#: ``FitConfig.gap_transl_accel`` of ``default`` and ``fast`` (issue 12; not in the paper):
+#: the translation acceleration weight of the root's solve over frames without evidence,
+#: 30x the stages' ``DEFAULT_TRANSL_ACCEL_WEIGHT``. A heavier weight carries a hand through
+#: a cover at the speed it had; in the objective it would also hold back hands seen only
+#: in 2D (docs/fitting.md), so it applies only there. Chosen on the video tuning clips
+#: against 0.1 (the stages'), 0.3, 1, 10 and 30 (docs/benchmarks.md, "The root over gaps").
+DEFAULT_GAP_TRANSL_ACCEL = 3.0
 
 
 def preset(name: str = "default", method: str = DEFAULT_METHOD, seed: int = 0,
@@ -308,7 +316,7 @@ def preset(name: str = "default", method: str = DEFAULT_METHOD, seed: int = 0,
                      shape_prior_centre=centre, gap_pose="fitted" if name == "paper" else DEFAULT_GAP_POSE,
                      handedness_ramp=None if name == "paper" else DEFAULT_HANDEDNESS_RAMP,
                      kp2d_reference_px=None if name == "paper" else DEFAULT_KP2D_REFERENCE_PX,
-                     solve_gap_root=name != "paper")
+                     solve_gap_root=name != "paper", gap_transl_accel=None if name == "paper" else DEFAULT_GAP_TRANSL_ACCEL)
 
 
 def without_pose_residual(config: FitConfig) -> FitConfig:
