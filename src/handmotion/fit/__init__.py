@@ -1,5 +1,5 @@
-"""Fitting: the method table, stage configs, initialisation, loss terms, windows and the
-multi-stage optimiser."""
+"""Fitting: the method table, stage configs, initialisation, loss terms, windows, the
+multi-stage optimiser and the root's exact solve over frames without evidence (gaps.py)."""
 
 from handmotion.fit.api import FitResult, fit, mirror_observations
 from handmotion.fit.config import FitConfig, LossWeights, StageConfig, preset
