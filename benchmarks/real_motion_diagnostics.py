@@ -33,7 +33,7 @@ from handmotion.motion.datasets.trajectories import LEAP_VALIDATION_RECORDINGS
 from handmotion.runtime import shared_data_root
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from fit_variants import kp2d_reference_variants, pick, gap_root_variants, replace_stage, residual_variants  # noqa: E402
+from fit_variants import gap_root_variants, kp2d_reference_variants, pick, replace_stage, residual_variants  # noqa: E402
 
 TUNING = ("grab__right_12", "gun__right_1")
 

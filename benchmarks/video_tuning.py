@@ -9,6 +9,7 @@ first run each variant costs only the fits.
 
     PYTHONPATH=src python benchmarks/video_tuning.py
     PYTHONPATH=src python benchmarks/video_tuning.py --variants "acceleration 1" --report
+    PYTHONPATH=src python benchmarks/video_tuning.py --variants "shipped default" --per-clip
 """
 
 from __future__ import annotations
@@ -18,11 +19,13 @@ import sys
 import time
 from pathlib import Path
 
+import numpy as np
+
 from handmotion.evaluate.video_protocol import REPORT_CLIPS, TUNE_CLIPS, VideoSettings, run_video_protocol
 from handmotion.fit import preset
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from fit_variants import handedness_variants, kp2d_reference_variants, pick, gap_root_variants, replace_schedule, replace_stage, residual_variants  # noqa: E402
+from fit_variants import gap_root_variants, handedness_variants, kp2d_reference_variants, pick, replace_schedule, replace_stage, residual_variants  # noqa: E402
 
 
 def variants() -> dict[str, object]:
@@ -51,6 +54,8 @@ def main() -> None:
     ap.add_argument("--cache", default="out/cache/video")
     ap.add_argument("--variants", nargs="*", default=None, help="run only the variants whose name contains one of these")
     ap.add_argument("--report", action="store_true", help="also score the held-out clips")
+    ap.add_argument("--per-clip", action="store_true",
+                    help="after each variant's rows, its covered-frame error per clip: fit / interpolation")
     args = ap.parse_args()
     clips = TUNE_CLIPS + (REPORT_CLIPS if args.report else ())
     print("| variant | clips | covered: fit / interp. (ratio) | open: mean / median | jumps above ref. (largest excess) | "
@@ -65,6 +70,15 @@ def main() -> None:
                   f"{s['hands_faster_than_allowed']} of {s['fitted_hands']} | "
                   f"{s['phantom_frames']} | {s['double_frames']} | {s['flexion_correlation_mean']:.2f} | "
                   f"{time.perf_counter() - t0:.0f} |", flush=True)
+        if args.per_clip:
+            print(f"|  | per clip, covered: {'; '.join(_covered(c) for c in report['clips'])} |" + " |" * 8, flush=True)
+
+
+def _covered(clip: dict) -> str:
+    """'name fit / interpolation' of one clip's covered frames (hand sizes; mean over them)."""
+    if "skipped" in clip or not clip["covered_fit"]:
+        return f"{clip['clip']} -"
+    return f"{clip['clip']} {np.mean(clip['covered_fit']):.2f} / {np.mean(clip['covered_interp']):.2f}"
 
 
 if __name__ == "__main__":
