@@ -23,8 +23,8 @@ def test_smoothness_matrix_is_the_loss_terms():
     """x^T Q x / 2 equals the weighted velocity and acceleration terms of fit/losses.py."""
     T, rate = 17, _rate(17)
     x = torch.randn(T, 3, dtype=torch.float64)
-    q = gaps.smoothness_matrix(rate.numpy(), 5.0, 0.1)
-    quadratic = 0.5 * float(np.einsum("td,td->", x.numpy(), q @ x.numpy()))
+    q = gaps.smoothness_matrix(rate, 5.0, 0.1)
+    quadratic = 0.5 * float((x * (q @ x)).sum())
     assert np.isclose(quadratic, float(_terms(x, rate, 5.0, 0.1)), rtol=1e-10)
 
 
@@ -38,6 +38,18 @@ def test_solved_frames_are_the_minimiser_and_the_others_stay():
     _terms(out, rate, 5.0, 0.1).backward()
     assert out.grad[free].abs().max() < 1e-9 * out.grad[~free].abs().max()
     assert torch.equal(out.detach()[~free], x[~free])
+
+
+def test_runs_one_frame_apart_are_solved_together():
+    """Two runs of free frames with one fixed frame between them share acceleration terms;
+    the gradient still vanishes on both."""
+    T, rate = 30, _rate(30, 4)
+    x = torch.randn(T, 3, dtype=torch.float64)
+    free = torch.zeros(T, dtype=torch.bool)
+    free[5:10] = free[11:16] = True
+    out = gaps.solve_path(x, free, rate, 5.0, 0.1).requires_grad_(True)
+    _terms(out, rate, 5.0, 0.1).backward()
+    assert out.grad[free].abs().max() < 1e-9 * out.grad[~free].abs().max()
 
 
 def test_velocity_alone_gives_the_straight_line():

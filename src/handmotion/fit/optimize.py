@@ -95,6 +95,8 @@ class _Problem:
         self.gap_neighbours = gap_neighbours(self.has_evidence, self.times_s.to(self.device)) if bridged else None
         m = init.motion.to(dtype, self.device)
         self.init_present = init.present.to(self.device)
+        # (T,) frames where only the root's smoothness terms act on it (solve_gap_root)
+        self.root_free = ~self.has_evidence & ~self.init_present
         self.orient_init = axis_angle_to_rotmat(m.global_orient)
         self.transl_init = m.transl.clone()
         self.pose_init_aa = m.hand_pose.clone()
@@ -175,9 +177,7 @@ class _Problem:
         an initial estimate by the minimiser of ``stage``'s smoothness terms there
         (fit/gaps.py): SLERP of the orientation, a linear solve of the translation (its
         acceleration weight ``FitConfig.gap_transl_accel`` where set)."""
-        free = ~self.has_evidence & ~self.init_present
-        if not bool(free.any()) or bool(free.all()):
-            return
+        free = self.root_free
         w = stage.weights
         with torch.no_grad():
             if "transl" in stage.variables and (w.transl_smooth or w.transl_accel):
