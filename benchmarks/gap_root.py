@@ -21,10 +21,9 @@ import dataclasses
 import numpy as np
 
 from handmotion.evaluate import video_protocol as vp
-from handmotion.evaluate.video_clips import VIDEO_CLIPS, clip_name
+from handmotion.evaluate.video_clips import clip_paths
 from handmotion.evaluate.video_scores import interpolate_detections, keypoint_error, score_clip
 from handmotion.fit import preset
-from handmotion.hand import load_hand_model, mirror_hand_model
 from handmotion.prior import load_prior
 from handmotion.runtime import shared_data_root
 
@@ -34,7 +33,7 @@ MARGIN = 3
 
 def main() -> None:
     ap = argparse.ArgumentParser()
-    paths = {clip_name(p): shared_data_root() / p for p in VIDEO_CLIPS}
+    paths = clip_paths(shared_data_root())
     ap.add_argument("--clip", default="bird", choices=sorted(paths))
     ap.add_argument("--cache", default="out/cache/video")
     args = ap.parse_args()
@@ -42,8 +41,7 @@ def main() -> None:
     clip = vp.covered_clip(path, args.cache, vp.TTA_VIEWS)
     if isinstance(clip, str):
         raise SystemExit(f"{args.clip}: {clip}")
-    right = load_hand_model("openhand", side="right")
-    models = {"right": right, "left": mirror_hand_model(right)}  # as the protocol
+    models = vp.protocol_models()
     prior = load_prior("default")
     first, frames = clip.window
     ref = clip.refs[clip.target]

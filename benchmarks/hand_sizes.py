@@ -21,29 +21,21 @@ import numpy as np
 
 from handmotion.evaluate import real_motion as rm
 from handmotion.evaluate import video_protocol as vp
+from handmotion.evaluate.video_clips import clip_paths
 from handmotion.fit.evidence import Evidence
 from handmotion.motion.datasets.trajectories import LEAP_VALIDATION_RECORDINGS
-from handmotion.observe.detect import resolve_intrinsics, track_observations
-from handmotion.observe.video import probe_video
 from handmotion.runtime import shared_data_root
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from rendered_tuning import DEFAULT_CACHE  # noqa: E402
 
 
-def clip_path(name: str) -> Path:
-    videos = shared_data_root() / "videos"
-    return videos / "human_hand_video.mp4" if name == "human_hand_video" else videos / "asl" / f"{name}.mkv"
-
-
 def video_sizes(name: str, cache: str) -> list[float]:
     """Hand sizes (px) of the occluded clip's tracks of at least ``MIN_FIT_FRAMES`` frames."""
-    path = clip_path(name)
+    path = clip_paths(shared_data_root())[name]
     clip = vp.covered_clip(path, cache, vp.TTA_VIEWS)
-    info = probe_video(path)
-    K, _ = resolve_intrinsics(None, info.width, info.height)
-    obs = [track_observations(t, clip.times, info, K, {}) for t in clip.tracks()]
-    return [Evidence.from_observations(o).hand_size_px for o in obs if o.num_frames >= vp.MIN_FIT_FRAMES]
+    _, observations = vp.observe_tracks(path, clip.tracks(), clip.times)
+    return [Evidence.from_observations(o).hand_size_px for o in observations if o.num_frames >= vp.MIN_FIT_FRAMES]
 
 
 def row(label: str, sizes: list[float]) -> str:

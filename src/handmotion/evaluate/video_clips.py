@@ -46,6 +46,11 @@ def clip_name(path: str | os.PathLike) -> str:
     return Path(path).stem
 
 
+def clip_paths(data_root: Path) -> dict[str, Path]:
+    """Short name -> path of every clip of ``VIDEO_CLIPS`` under the shared data folder."""
+    return {clip_name(p): Path(data_root) / p for p in VIDEO_CLIPS}
+
+
 @dataclasses.dataclass(frozen=True)
 class Occluder:
     """Filled rectangles ``boxes_px[k] = (x0, y0, x1, y1)`` (pixels) on frames

@@ -36,14 +36,17 @@ from handmotion import __version__
 from handmotion.constants import MAX_GAP_S, TTA_VIEWS
 from handmotion.evaluate.tables import Column, markdown_table, write_results
 from handmotion.evaluate.video_clips import (
-    VIDEO_CLIPS,
+    Occluder,
     cached_detections,
     clip_name,
+    clip_paths,
     occluder_over,
 )
 from handmotion.evaluate.video_scores import MIN_JERK_PEAK, FitHand, RefHand, flexion_correlation, score_clip
+from handmotion.hand import HandModel
 from handmotion.hand.joints import OPENPOSE_JOINT_NAMES
 from handmotion.observe.detection import HandDetection
+from handmotion.observe.observations import Observations
 from handmotion.observe.tracking import MIN_FIT_FRAMES, Track, link_tracks
 
 log = logging.getLogger(__name__)
@@ -104,18 +107,33 @@ def cover_window(ref: RefHand, fps: float) -> tuple[int, int] | None:
     return start, length
 
 
-def _fit_hands(tracks: Sequence[Track], times: np.ndarray, path: Path, config, models, prior,
-               n: int) -> tuple[list[FitHand], list[dict[str, Any]]]:
-    from handmotion.fit import fit
-    from handmotion.geometry.camera import project_points
+def observe_tracks(path: Path, tracks: Sequence[Track], times: np.ndarray) -> tuple[np.ndarray, list[Observations]]:
+    """(3, 3) intrinsics K (px; the clip's defaults, as ``handmotion fit`` uses) and each
+    track's Observations, as ``hm.fit`` receives them; ``times`` (n,) s of the clip."""
     from handmotion.observe.detect import resolve_intrinsics, track_observations
     from handmotion.observe.video import probe_video
 
     info = probe_video(path)
     K, _ = resolve_intrinsics(None, info.width, info.height)
+    return K, [track_observations(track, times, info, K, {"source": str(path)}) for track in tracks]
+
+
+def protocol_models() -> dict[str, HandModel]:
+    """The hand models the protocol fits with: the built-in right hand and its mirror."""
+    from handmotion.hand import load_hand_model, mirror_hand_model
+
+    right = load_hand_model("openhand", side="right")
+    return {"right": right, "left": mirror_hand_model(right)}
+
+
+def _fit_hands(tracks: Sequence[Track], times: np.ndarray, path: Path, config, models, prior,
+               n: int) -> tuple[list[FitHand], list[dict[str, Any]]]:
+    from handmotion.fit import fit
+    from handmotion.geometry.camera import project_points
+
+    K, observations = observe_tracks(path, tracks, times)
     hands, notes = [], []
-    for track in tracks:
-        obs = track_observations(track, times, info, K, {"source": str(path)})
+    for track, obs in zip(tracks, observations):
         if obs.num_frames < MIN_FIT_FRAMES:
             notes.append({"track": track.track_id, "skipped": f"shorter than {MIN_FIT_FRAMES} frames"})
             continue
@@ -135,6 +153,11 @@ def _fit_hands(tracks: Sequence[Track], times: np.ndarray, path: Path, config, m
     return hands, notes
 
 
+def _fps(times: np.ndarray) -> float:
+    """Mean frame rate (1/s) of (n,) frame times in seconds."""
+    return float((len(times) - 1) / (times[-1] - times[0]))
+
+
 @dataclasses.dataclass(frozen=True)
 class CoveredClip:
     """One clip as the protocol sees it: ``times`` (n,) s, the clean clip's ``refs``, the
@@ -145,8 +168,8 @@ class CoveredClip:
     refs: list[RefHand]
     target: int
     window: tuple[int, int]
-    occluder: Any
-    occluded: list
+    occluder: Occluder
+    occluded: list[list[HandDetection]]
 
     @property
     def frames(self) -> int:
@@ -154,15 +177,15 @@ class CoveredClip:
 
     @property
     def fps(self) -> float:
-        return float((len(self.times) - 1) / (self.times[-1] - self.times[0]))
+        return _fps(self.times)
 
     def tracks(self, linker: Linker = _linker) -> list[Track]:
         """The occluded clip's tracks (``linker``: the tracker)."""
         return linker(self.occluded, self.times)
 
     @property
-    def boxes(self) -> dict[int, Any]:
-        """Frame -> the occluder's box on it."""
+    def boxes(self) -> dict[int, tuple[float, float, float, float]]:
+        """Frame -> the occluder's box (x0, y0, x1, y1) px on it."""
         return {self.occluder.first_frame + k: b for k, b in enumerate(self.occluder.boxes_px)}
 
 
@@ -174,9 +197,8 @@ def covered_clip(path: Path, cache_dir: str | os.PathLike | None, tta_views: int
     refs = _reference(_linker(clean, times), len(clean))
     if not refs:
         return "no hand in the clean clip"
-    fps = float((len(clean) - 1) / (times[-1] - times[0]))
     target = int(np.argmax([r.present.sum() for r in refs]))
-    window = cover_window(refs[target], fps)
+    window = cover_window(refs[target], _fps(times))
     if window is None:
         return "no hand track long enough for a 0.5 s cover"
     kp = refs[target].keypoints2d_px
@@ -327,20 +349,17 @@ def run_video_protocol(
     records the one that ran. Raises FileNotFoundError when the shared clips are absent."""
     from handmotion.fit import preset
     from handmotion.fit.config import config_to_dict
-    from handmotion.hand import load_hand_model, mirror_hand_model
     from handmotion.prior import load_prior
     from handmotion.runtime import shared_data_root
 
-    root = shared_data_root(data_root)
-    paths = {clip_name(p): root / p for p in VIDEO_CLIPS}
+    paths = clip_paths(shared_data_root(data_root))
     unknown = [c for c in settings.clips if c not in paths]
     if unknown:
         raise ValueError(f"unknown clips {unknown}; choose from {sorted(paths)}")
     missing = [str(paths[c]) for c in settings.clips if not paths[c].is_file()]
     if missing:
         raise FileNotFoundError(f"video protocol clips not found: {missing}; see shared/data/README.md")
-    right = load_hand_model("openhand", side="right")
-    models = {"right": right, "left": mirror_hand_model(right)}
+    models = protocol_models()
     prior = load_prior("default")
     config = preset(settings.preset) if config is None else config
     clips = []
