@@ -88,27 +88,18 @@ def kp2d_reference_variants(base) -> dict:
 #: ``FitConfig.gap_transl_accel`` values the tuning scripts try (the stages' weight is 0.1;
 #: 3: the default).
 GAP_TRANSL_ACCEL = (0.3, 1.0, 3.0, 10.0, 30.0)
-#: ``FitConfig.gap_boundary_s`` values they try (seconds of frames the velocity into and
-#: out of a gap is fitted over).
-GAP_BOUNDARY_S = (0.1, 0.2, 0.3, 0.5)
 
 
 def gap_root_variants(base) -> dict:
     """``base`` with the root over frames without evidence left to Adam (the default
-    before), solved exactly (``FitConfig.solve_gap_root``), solved with each of
-    ``GAP_TRANSL_ACCEL`` as its acceleration weight (``FitConfig.gap_transl_accel``), and
-    with the velocity into and out of a gap fitted over each of ``GAP_BOUNDARY_S``
-    (``FitConfig.gap_boundary_s``) at base's and a heavier acceleration weight."""
+    before), solved exactly (``FitConfig.solve_gap_root``), and solved with each of
+    ``GAP_TRANSL_ACCEL`` as its acceleration weight (``FitConfig.gap_transl_accel``)."""
     out = {"root over gaps left to Adam (the default before)": dataclasses.replace(base, solve_gap_root=False),
            "root over gaps solved, at the stages' acceleration weight": dataclasses.replace(
                base, solve_gap_root=True, gap_transl_accel=None)}
     for w in GAP_TRANSL_ACCEL:
         out[f"root over gaps solved, gap acceleration weight {w:g}"] = dataclasses.replace(
             base, solve_gap_root=True, gap_transl_accel=w)
-    for span in GAP_BOUNDARY_S:
-        for w in (base.gap_transl_accel, 10.0):
-            out[f"gap boundary velocity over {span:g} s, gap acceleration weight {w:g}"] = dataclasses.replace(
-                base, solve_gap_root=True, gap_transl_accel=w, gap_boundary_s=span)
     return out
 
 

@@ -104,19 +104,3 @@ def test_nothing_to_solve_leaves_the_path():
     end = torch.zeros(10, dtype=torch.bool)
     end[-4:] = True
     assert torch.equal(gaps.solve_path(x, end, rate, 0.0, 0.0), x)  # no term: no unique minimiser
-
-
-def test_boundary_velocity_over_a_span():
-    """``boundary_s``: a straight line is still solved exactly, and a noisy last step before
-    the gap no longer carries the gap away (its slope is the span's, not the step's)."""
-    T = 30
-    even = torch.full((T - 1,), 30.0, dtype=torch.float64)
-    free = torch.zeros(T, dtype=torch.bool)
-    free[10:20] = True
-    line = torch.arange(T, dtype=torch.float64)[:, None] * 0.01
-    assert torch.allclose(gaps.solve_path(line, free, even, 1.0, 3.0, 0.2), line, atol=1e-12)
-    still = torch.zeros(T, 1, dtype=torch.float64)
-    still[9] = 0.05  # the last step into the gap jumps
-    step = gaps.solve_path(still, free, even, 1.0, 3.0)
-    span = gaps.solve_path(still, free, even, 1.0, 3.0, 0.2)
-    assert float(span[10:20].max()) - 0.05 < 0.1 * (float(step[10:20].max()) - 0.05)

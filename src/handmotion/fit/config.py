@@ -146,10 +146,6 @@ class FitConfig:
     # the translation acceleration weight of that solve (None: the stage's transl_accel);
     # it sets how far a hand keeps its speed into a gap, apart from the frames with evidence
     gap_transl_accel: float | None = None
-    # the velocity that solve starts and ends a gap with: the fitted path's least-squares
-    # velocity over this many seconds of frames either side (None: its one step next to the
-    # gap, the exact minimiser given the other frames)
-    gap_boundary_s: float | None = None
     num_threads: int | None = 1  # intra-op threads while fitting (handmotion/runtime.py); None: torch's setting
     # (lo, hi): keypoint confidence times a ramp of the detector's certainty about the
     # hand's side, max(s, 1 - s) of the handedness score s (0 at lo, 1 at hi; fit/evidence.py);
@@ -172,8 +168,6 @@ class FitConfig:
             raise ValueError(f"handedness_ramp must be (lo, hi) with 0.5 <= lo < hi <= 1, got {self.handedness_ramp}")
         if self.gap_transl_accel is not None and not self.gap_transl_accel >= 0:
             raise ValueError(f"gap_transl_accel must be >= 0 or None, got {self.gap_transl_accel}")
-        if self.gap_boundary_s is not None and not self.gap_boundary_s > 0:
-            raise ValueError(f"gap_boundary_s must be > 0 or None, got {self.gap_boundary_s}")
         if self.kp2d_reference_px is not None and not self.kp2d_reference_px > 0:
             raise ValueError(f"kp2d_reference_px must be > 0 or None, got {self.kp2d_reference_px}")
         if self.overlap < 0:

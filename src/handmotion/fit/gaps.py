@@ -62,55 +62,22 @@ def _blocks(free: torch.Tensor) -> list[tuple[int, int]]:
     return [(a, b) for a, b in out]
 
 
-def boundary_velocity(x: torch.Tensor, free: torch.Tensor, times: torch.Tensor, edge: int, step: int,
-                      span_s: float) -> torch.Tensor | None:
-    """(D,) least-squares velocity (units/s) of the (T, D) path ``x`` over the frames that
-    are not ``free`` from ``edge`` away from a gap (``step`` -1: before it, +1: after it),
-    no more than ``span_s`` seconds from ``edge`` (``times`` (T,) s); None with fewer than
-    two such frames."""
-    idx = [edge]
-    f = edge + step
-    while 0 <= f < x.shape[0] and not bool(free[f]) and abs(float(times[f] - times[edge])) <= span_s + 1e-9:
-        idx.append(f)
-        f += step
-    if len(idx) < 2:
-        return None
-    t = times[idx].to(torch.float64)
-    t = t - t.mean()
-    xs = x[idx]
-    return (t[:, None] * (xs - xs.mean(0))).sum(0) / (t * t).sum()
-
-
 def solve_path(path: torch.Tensor, free: torch.Tensor, rate: torch.Tensor, velocity_weight: float,
-               acceleration_weight: float, boundary_s: float | None = None) -> torch.Tensor:
+               acceleration_weight: float) -> torch.Tensor:
     """(T, D) ``path`` with its ``free`` (T,) frames replaced by the minimiser of its
     smoothness terms (``smoothness_matrix``, ``rate`` (T-1,) 1/s) given the other frames;
-    each block of free frames is solved on the window its terms reach. ``boundary_s``
-    (seconds; None: the path's last step): the velocity a block starts and ends with is
-    the path's least-squares velocity over that long a span of other frames either side
-    (``boundary_velocity``), instead of its one step next to the block, which carries a
-    detection's noise through the whole gap. Unchanged where no frame or every frame is
-    free, and a block unchanged where its minimiser is not unique."""
+    each block of free frames is solved on the window its terms reach. Unchanged where no
+    frame or every frame is free, and a block unchanged where its minimiser is not unique."""
     T = path.shape[0]
     if not bool(free.any()) or bool(free.all()) or T < 2 or not (velocity_weight or acceleration_weight):
         return path
     out = path.detach().clone()
     x = out.to(torch.float64)
-    times = torch.cat([rate.new_zeros(1, dtype=torch.float64), torch.cumsum(1.0 / rate.to(torch.float64), 0)])
     for a, b in _blocks(free):
         lo, hi = max(a - _REACH, 0), min(b + _REACH, T - 1)
         q = smoothness_matrix(rate[lo:hi], velocity_weight, acceleration_weight, T)
         g = free[lo:hi + 1]
-        fixed = x[lo:hi + 1].clone()
-        if boundary_s is not None:
-            # the outer fixed frame either side, moved to where the boundary velocity puts it
-            for edge, outer, step in ((a - 1, a - 2, -1), (b + 1, b + 2, 1)):
-                if outer < lo or outer > hi:
-                    continue
-                v = boundary_velocity(x, free, times, edge, step, boundary_s)
-                if v is not None:
-                    fixed[outer - lo] = x[edge] + v * (times[outer] - times[edge])
-        solved, info = torch.linalg.solve_ex(q[g][:, g], -(q[g][:, ~g] @ fixed[~g]))
+        solved, info = torch.linalg.solve_ex(q[g][:, g], -(q[g][:, ~g] @ x[lo:hi + 1][~g]))
         if int(info) == 0 and bool(torch.isfinite(solved).all()):
             out[lo:hi + 1][g] = solved.to(path.dtype)
     return out

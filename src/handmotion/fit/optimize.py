@@ -182,8 +182,7 @@ class _Problem:
         with torch.no_grad():
             if "transl" in stage.variables and (w.transl_smooth or w.transl_accel):
                 accel = w.transl_accel if self.config.gap_transl_accel is None else self.config.gap_transl_accel
-                self.vars["transl"].copy_(gaps.solve_path(self.vars["transl"], free, self.rate, w.transl_smooth, accel,
-                                                            self.config.gap_boundary_s))
+                self.vars["transl"].copy_(gaps.solve_path(self.vars["transl"], free, self.rate, w.transl_smooth, accel))
             if "global_orient" in stage.variables and w.orient_smooth:
                 rot6d = self.vars["global_orient"]
                 aa = rotmat_to_axis_angle(rot6d_to_rotmat(rot6d))
