@@ -103,6 +103,17 @@ def gap_root_variants(base) -> dict:
     return out
 
 
+#: ``FitConfig.gap_anchor_fraction`` values the tuning scripts try.
+GAP_ANCHOR_FRACTIONS = (0.25, 0.5, 0.75, 0.9, 1.0, 1.25)
+
+
+def gap_anchor_variants(base) -> dict:
+    """``base`` with weak frames (``GAP_ANCHOR_FRACTIONS`` of the track's median summed
+    confidence) kept from anchoring the SLERP of the pose over gaps."""
+    return {f"gap pose anchored on frames of at least {f:g} x the median confidence": dataclasses.replace(
+        base, gap_anchor_fraction=f) for f in GAP_ANCHOR_FRACTIONS}
+
+
 def pick(variants: dict[str, T], patterns: Sequence[str] | None) -> dict[str, T]:
     """The variants whose name contains one of ``patterns`` (None: all of them)."""
     return {k: v for k, v in variants.items() if patterns is None or any(p in k for p in patterns)}

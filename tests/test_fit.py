@@ -289,6 +289,31 @@ def test_gap_pose_slerp_returns_slerp_between_the_fitted_poses(sim, model):
     assert preset("default").gap_pose == preset("fast").gap_pose == "slerp" and preset("paper").gap_pose == "fitted"
 
 
+def test_gap_anchor_fraction_fills_weak_frames_from_strong_ones(sim, model):
+    """``gap_anchor_fraction``: frames with evidence whose summed confidence is below that
+    fraction of the track's median get SLERP between the nearest stronger frames, like the
+    gap frames, and the stronger frames keep the fit's own pose."""
+    from handmotion.fit.evidence import Evidence
+    from handmotion.geometry.interpolate import fill_gaps_axis_angle
+
+    conf = sim.observations.confidence.copy()
+    has = conf.sum(-1) > 0
+    weak = np.zeros_like(has)
+    weak[np.flatnonzero(has)[3:40:6]] = True  # every sixth frame with evidence: a tenth of its confidence
+    conf[weak] *= 0.1
+    obs = sim.observations.replace(confidence=conf, landmarks3d=sim.joints_cam.numpy().copy())
+    base = dataclasses.replace(quick("hmp", (5, 10)), gap_pose="slerp")
+    plain = fit(obs, config=base, model=model).motion.hand_pose
+    anchored = fit(obs, config=dataclasses.replace(base, gap_anchor_fraction=0.5), model=model).motion.hand_pose
+    strong = torch.as_tensor(has & ~weak)
+    assert torch.allclose(anchored[strong], plain[strong])
+    times = Evidence.from_observations(obs).times_s
+    assert torch.allclose(anchored, fill_gaps_axis_angle(plain, strong, times), atol=1e-5)
+    assert (anchored[torch.as_tensor(weak)] - plain[torch.as_tensor(weak)]).abs().max() > 1e-3
+    with pytest.raises(ValueError, match="gap_anchor_fraction"):
+        dataclasses.replace(base, gap_anchor_fraction=0.0)
+
+
 def test_handedness_ramp_weighs_keypoints_by_the_detectors_certainty(sim, model):
     """Confidence x clip((max(s, 1 - s) - lo) / (hi - lo), 0, 1): a frame whose side the
     detector cannot tell (s = 0.5) carries no evidence, one it is sure of either way (s = 0

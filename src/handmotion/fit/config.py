@@ -139,6 +139,10 @@ class FitConfig:
     preset: str = "custom"
     shape_prior_centre: str = "zero"  # "zero" (the paper: |betas|^2) or "init" (|betas - initial betas|^2)
     gap_pose: str = "fitted"  # the local pose returned on frames without evidence: GAP_POSES
+    # with gap_pose "slerp": frames whose summed keypoint confidence is below this fraction
+    # of the track's median (over frames with evidence) do not anchor the SLERP, they are
+    # filled as gap frames are (None: every frame with evidence anchors it)
+    gap_anchor_fraction: float | None = None
     # after each stage, the orientation and translation of frames with neither evidence nor
     # an initial estimate are replaced by the exact minimiser of the stage's smoothness
     # terms there (fit/gaps.py); False: what Adam left there (the paper)
@@ -168,6 +172,8 @@ class FitConfig:
             raise ValueError(f"handedness_ramp must be (lo, hi) with 0.5 <= lo < hi <= 1, got {self.handedness_ramp}")
         if self.gap_transl_accel is not None and not self.gap_transl_accel >= 0:
             raise ValueError(f"gap_transl_accel must be >= 0 or None, got {self.gap_transl_accel}")
+        if self.gap_anchor_fraction is not None and not self.gap_anchor_fraction > 0:
+            raise ValueError(f"gap_anchor_fraction must be > 0 or None, got {self.gap_anchor_fraction}")
         if self.kp2d_reference_px is not None and not self.kp2d_reference_px > 0:
             raise ValueError(f"kp2d_reference_px must be > 0 or None, got {self.kp2d_reference_px}")
         if self.overlap < 0:

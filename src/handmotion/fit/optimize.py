@@ -167,10 +167,21 @@ class _Problem:
 
     def fill_gap_pose(self, pose_aa: torch.Tensor) -> torch.Tensor:
         """(T, 15, 3) axis-angle local pose with the frames without evidence replaced by
-        SLERP in time between the nearest frames with evidence (``gap_pose`` "slerp")."""
-        if self.gap_neighbours is None:
+        SLERP in time between the nearest frames with evidence (``gap_pose`` "slerp"); with
+        ``gap_anchor_fraction``, frames whose summed confidence is below that fraction of
+        the track's median are replaced too and anchor nothing (all of them anchor where
+        none would)."""
+        if self.config.gap_anchor_fraction is None or not bool(self.has_evidence.any()):
+            if self.gap_neighbours is None:
+                return pose_aa
+            return fill_gaps_axis_angle(pose_aa, self.has_evidence, neighbours=self.gap_neighbours)
+        strength = self.confidence.sum(-1)  # (T,) summed keypoint confidence
+        anchors = self.has_evidence & (strength >= self.config.gap_anchor_fraction * strength[self.has_evidence].median())
+        if not bool(anchors.any()):
+            anchors = self.has_evidence
+        if bool(anchors.all()):
             return pose_aa
-        return fill_gaps_axis_angle(pose_aa, self.has_evidence, neighbours=self.gap_neighbours)
+        return fill_gaps_axis_angle(pose_aa, anchors, self.times_s.to(self.device))
 
     def solve_gap_root(self, stage: StageConfig) -> None:
         """Replace the orientation and translation of the frames with neither evidence nor
