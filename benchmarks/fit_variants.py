@@ -108,10 +108,14 @@ GAP_ANCHOR_FRACTIONS = (0.25, 0.5, 0.75, 0.9, 1.0, 1.25)
 
 
 def gap_anchor_variants(base) -> dict:
-    """``base`` with weak frames (``GAP_ANCHOR_FRACTIONS`` of the track's median summed
-    confidence) kept from anchoring the SLERP of the pose over gaps."""
-    return {f"gap pose anchored on frames of at least {f:g} x the median confidence": dataclasses.replace(
-        base, gap_anchor_fraction=f) for f in GAP_ANCHOR_FRACTIONS}
+    """``base`` with every frame with evidence anchoring the SLERP of the pose over gaps
+    (the default before), and with weak frames (under ``GAP_ANCHOR_FRACTIONS`` of the
+    track's median summed confidence) filled by it (``FitConfig.gap_anchor_fraction``)."""
+    out = {"gap pose anchored on every frame with evidence (the default before)": dataclasses.replace(
+        base, gap_anchor_fraction=None)}
+    out.update({f"gap pose anchored on frames of at least {f:g} x the median confidence": dataclasses.replace(
+        base, gap_anchor_fraction=f) for f in GAP_ANCHOR_FRACTIONS})
+    return out
 
 
 def pick(variants: dict[str, T], patterns: Sequence[str] | None) -> dict[str, T]:

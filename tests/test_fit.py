@@ -312,6 +312,8 @@ def test_gap_anchor_fraction_fills_weak_frames_from_strong_ones(sim, model):
     assert (anchored[torch.as_tensor(weak)] - plain[torch.as_tensor(weak)]).abs().max() > 1e-3
     with pytest.raises(ValueError, match="gap_anchor_fraction"):
         dataclasses.replace(base, gap_anchor_fraction=0.0)
+    assert preset("default").gap_anchor_fraction == preset("fast").gap_anchor_fraction == 0.75
+    assert preset("paper").gap_anchor_fraction is None
 
 
 def test_handedness_ramp_weighs_keypoints_by_the_detectors_certainty(sim, model):

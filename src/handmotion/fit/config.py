@@ -43,7 +43,10 @@ to what it would weigh on a hand of that size (larger hands keep image pixels); 
 solved exactly for the stage's smoothness terms (``solve_gap_root``, fit/gaps.py): Adam
 leaves a long gap's slow modes far from their minimiser, and the fitted hand then bulges
 away from its path where nothing is seen; that solve weighs the translation's acceleration
-by ``DEFAULT_GAP_TRANSL_ACCEL``, so a hand keeps its speed into a gap.
+by ``DEFAULT_GAP_TRANSL_ACCEL``, so a hand keeps its speed into a gap; and (issue 12) the
+returned local pose of a frame whose keypoints are much less confident than its track's
+usual is SLERP between the stronger frames either side, as over a gap
+(``DEFAULT_GAP_ANCHOR_FRACTION``).
 Iterations 100 + 150: as accurate as 150 + 250 and 400 + 400 on the measured sequences, and
 inside the 10 s budget for 300 frames (docs/fitting.md).
 
@@ -301,6 +304,15 @@ DEFAULT_KP2D_REFERENCE_PX = 250.0
 #: in 2D (docs/fitting.md), so it applies only there. Chosen on the video tuning clips
 #: against 0.1 (the stages'), 0.3, 1, 10 and 30 (docs/benchmarks.md, "The root over gaps").
 DEFAULT_GAP_TRANSL_ACCEL = 3.0
+#: ``FitConfig.gap_anchor_fraction`` of ``default`` and ``fast`` (issue 12; not in the
+#: paper): a frame whose summed keypoint confidence is under 0.75x its track's median gets
+#: the SLERP between the stronger frames either side instead of its own fitted pose. On
+#: MediaPipe's test-time-augmentation confidence that is about a third of the detected
+#: frames of the rendered tuning split, where the fit's own pose was worse than that
+#: interpolation; evidence of even confidence (the real-motion protocol's) is unchanged.
+#: Chosen on the rendered, video and real-motion tuning splits against 0.25, 0.5, 0.9, 1
+#: and 1.25 (docs/benchmarks.md, "Weak frames over gaps").
+DEFAULT_GAP_ANCHOR_FRACTION = 0.75
 
 
 def preset(name: str = "default", method: str = DEFAULT_METHOD, seed: int = 0,
@@ -322,7 +334,8 @@ def preset(name: str = "default", method: str = DEFAULT_METHOD, seed: int = 0,
                      shape_prior_centre=centre, gap_pose="fitted" if name == "paper" else DEFAULT_GAP_POSE,
                      handedness_ramp=None if name == "paper" else DEFAULT_HANDEDNESS_RAMP,
                      kp2d_reference_px=None if name == "paper" else DEFAULT_KP2D_REFERENCE_PX,
-                     solve_gap_root=name != "paper", gap_transl_accel=None if name == "paper" else DEFAULT_GAP_TRANSL_ACCEL)
+                     solve_gap_root=name != "paper", gap_transl_accel=None if name == "paper" else DEFAULT_GAP_TRANSL_ACCEL,
+                     gap_anchor_fraction=None if name == "paper" else DEFAULT_GAP_ANCHOR_FRACTION)
 
 
 def without_pose_residual(config: FitConfig) -> FitConfig:
