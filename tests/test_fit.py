@@ -303,8 +303,12 @@ def test_gap_anchor_fraction_fills_weak_frames_from_strong_ones(sim, model):
     conf[weak] *= 0.1
     obs = sim.observations.replace(confidence=conf, landmarks3d=sim.joints_cam.numpy().copy())
     base = dataclasses.replace(quick("hmp", (5, 10)), gap_pose="slerp")
-    plain = fit(obs, config=base, model=model).motion.hand_pose
-    anchored = fit(obs, config=dataclasses.replace(base, gap_anchor_fraction=0.5), model=model).motion.hand_pose
+    plain_res = fit(obs, config=base, model=model)
+    anchored_res = fit(obs, config=dataclasses.replace(base, gap_anchor_fraction=0.5), model=model)
+    plain, anchored = plain_res.motion.hand_pose, anchored_res.motion.hand_pose
+    # the fit records how many frames with evidence got the interpolated pose
+    assert (plain_res.motion.meta["weak_frames_interpolated"], anchored_res.motion.meta["weak_frames_interpolated"]) \
+        == (0, int(weak.sum()))
     strong = torch.as_tensor(has & ~weak)
     assert torch.allclose(anchored[strong], plain[strong])
     times = Evidence.from_observations(obs).times_s

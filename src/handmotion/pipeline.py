@@ -155,6 +155,7 @@ def _track_summary(obs: Observations, res: FitResult) -> dict[str, Any]:
         "first_frame": int(obs.meta.get("first_frame", 0)),
         "detected_fraction": obs.detected_fraction, "init_source": res.init.source,
         "hand_size_px": res.motion.meta["hand_size_px"], "kp2d_weight_scale": res.motion.meta["kp2d_weight_scale"],
+        "weak_frames_interpolated": res.motion.meta["weak_frames_interpolated"],
         "stages": {s.name: {"seconds": round(s.seconds, 3), "iterations": len(s.history) - 1,
                             "restarts": s.restarts, "final_loss_terms": s.final} for s in res.stages},
     }

@@ -307,8 +307,8 @@ DEFAULT_GAP_TRANSL_ACCEL = 3.0
 #: ``FitConfig.gap_anchor_fraction`` of ``default`` and ``fast`` (issue 12; not in the
 #: paper): a frame whose summed keypoint confidence is under 0.75x its track's median gets
 #: the SLERP between the stronger frames either side instead of its own fitted pose. On
-#: MediaPipe's test-time-augmentation confidence that is about a third of the detected
-#: frames of the rendered tuning split, where the fit's own pose was worse than that
+#: MediaPipe's test-time-augmentation confidence these are partly covered or blurred
+#: hands, where on the rendered tuning split the fit's own pose was worse than that
 #: interpolation; evidence of even confidence (the real-motion protocol's) is unchanged.
 #: Chosen on the rendered, video and real-motion tuning splits against 0.25, 0.5, 0.9, 1
 #: and 1.25 (docs/benchmarks.md, "Weak frames over gaps").

@@ -165,22 +165,24 @@ class _Problem:
             return r
         return fill_gaps_linear(r, self.has_evidence, neighbours=self.gap_neighbours)
 
-    def fill_gap_pose(self, pose_aa: torch.Tensor) -> torch.Tensor:
-        """(T, 15, 3) axis-angle local pose with the frames without evidence replaced by
-        SLERP in time between the nearest frames with evidence (``gap_pose`` "slerp"); with
-        ``gap_anchor_fraction``, frames whose summed confidence is below that fraction of
-        the track's median are replaced too and anchor nothing (all of them anchor where
-        none would)."""
+    def pose_anchors(self) -> torch.Tensor:
+        """(T,) bool frames that keep their fitted local pose under ``gap_pose`` "slerp": the
+        frames with evidence, less those whose summed confidence is below
+        ``gap_anchor_fraction`` of the track's median (all of them where none would reach it)."""
         if self.config.gap_anchor_fraction is None or not bool(self.has_evidence.any()):
-            if self.gap_neighbours is None:
-                return pose_aa
-            return fill_gaps_axis_angle(pose_aa, self.has_evidence, neighbours=self.gap_neighbours)
+            return self.has_evidence
         strength = self.confidence.sum(-1)  # (T,) summed keypoint confidence
         anchors = self.has_evidence & (strength >= self.config.gap_anchor_fraction * strength[self.has_evidence].median())
-        if not bool(anchors.any()):
-            anchors = self.has_evidence
-        if bool(anchors.all()):
+        return anchors if bool(anchors.any()) else self.has_evidence
+
+    def fill_gap_pose(self, pose_aa: torch.Tensor, anchors: torch.Tensor) -> torch.Tensor:
+        """(T, 15, 3) axis-angle local pose with the frames outside ``anchors`` (T,)
+        (``pose_anchors``) replaced by SLERP in time between the nearest anchors
+        (``gap_pose`` "slerp")."""
+        if bool(anchors.all()) or not bool(anchors.any()):
             return pose_aa
+        if anchors is self.has_evidence:
+            return fill_gaps_axis_angle(pose_aa, anchors, neighbours=self.gap_neighbours)
         return fill_gaps_axis_angle(pose_aa, anchors, self.times_s.to(self.device))
 
     def solve_gap_root(self, stage: StageConfig) -> None:
@@ -328,7 +330,8 @@ def run_stages(
     """Run ``config.stages`` on a right-hand track.
 
     Returns the final parameters (global_orient (T,3), hand_pose (T,15,3), transl (T,3),
-    betas (10,), axis-angle) and one report per stage that ran.
+    betas (10,), axis-angle), one report per stage that ran, and the (T,) bool frames whose
+    returned local pose is their own fitted one (the others: SLERP, ``gap_pose``).
     """
     stages = list(config.stages)
     with _frozen(prior):
@@ -342,13 +345,15 @@ def run_stages(
         else:
             orient, pose, transl, betas = problem.current(last)
         pose_aa = rotmat_to_axis_angle(pose).detach()
+        own_pose = torch.ones(pose_aa.shape[0], dtype=torch.bool, device=pose_aa.device)
         if last is not None and "latent" in last.variables and config.gap_pose == "slerp":
-            pose_aa = problem.fill_gap_pose(pose_aa)
+            own_pose = problem.pose_anchors()
+            pose_aa = problem.fill_gap_pose(pose_aa, own_pose)
         params = {
             "global_orient": rotmat_to_axis_angle(orient).detach(),
             "hand_pose": pose_aa,
             "transl": transl.detach().clone(),
             "betas": betas.detach().clone(),
         }
-    return params, reports
+    return params, reports, own_pose.cpu()
 
