@@ -16,7 +16,8 @@ Frames and joints without evidence carry zero confidence, so the 2D term gives
 them no gradient; the orientation/translation data terms only count frames with
 an initial estimate. What fills the gaps is the prior (or smoothness), with the pose
 residual of the frames either side; where ``config.gap_pose`` is "slerp" the returned
-local pose of those frames is instead SLERP between the fitted poses either side.
+local pose of those frames is instead SLERP between the fitted poses either side (and of
+the frames of weak evidence too, with ``config.gap_anchor_fraction``).
 """
 
 from __future__ import annotations
