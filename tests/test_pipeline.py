@@ -42,8 +42,25 @@ def test_summary_records_input_settings_and_tracks(results):
     assert summary["intrinsics"]["K"][0][0] > 0 and "source" in summary["intrinsics"]
     t = summary["tracks"][0]
     assert t["side"] == "right" and 0 < t["detected_fraction"] <= 1
+    # frames with evidence whose returned pose is SLERP (FitConfig.gap_anchor_fraction): some, not all
+    assert 0 <= t["weak_frames_interpolated"] < t["detected_fraction"] * t["frames"]
     assert set(t["stages"]) == {"stage1", "stage2"}
     assert all(np.isfinite(v) for v in t["stages"]["stage2"]["final_loss_terms"].values())
+
+
+def test_console_summary_names_the_weak_frames(results):
+    """The one-screen summary says how many detected frames got the interpolated pose, and
+    says nothing of it when there are none."""
+    import copy
+
+    from handmotion.pipeline import format_summary
+
+    out, result = results
+    summary = copy.deepcopy(result.summary)
+    summary["tracks"][0]["weak_frames_interpolated"] = 3
+    assert "(3 of them weak, their pose interpolated)" in format_summary(summary, out)
+    summary["tracks"][0]["weak_frames_interpolated"] = 0
+    assert "weak" not in format_summary(summary, out)
 
 
 def test_motion_file_loads_and_matches_its_joints(results):

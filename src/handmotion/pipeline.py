@@ -288,8 +288,11 @@ def format_summary(summary: dict[str, Any], out_dir: str | Path) -> str:
                                         if inp["kind"] == "video" else "")]
     for t in summary["tracks"]:
         stages = ", ".join(f"{k} {v['seconds']:.1f} s" for k, v in t["stages"].items())
+        weak = t["weak_frames_interpolated"]
         lines.append(f"track {t['track']}: {t['side']} hand, {t['frames']} frames, "
-                     f"{100 * t['detected_fraction']:.0f}% detected, init from {t['init_source']}; {stages}")
+                     f"{100 * t['detected_fraction']:.0f}% detected"
+                     + (f" ({weak} of them weak, their pose interpolated)" if weak else "")
+                     + f", init from {t['init_source']}; {stages}")
     for s in summary["skipped_tracks"]:
         lines.append(f"track {s['track']} skipped: {s['reason']}")
     lines.append("time: " + ", ".join(f"{k} {v:.1f} s" for k, v in summary["timings_s"].items()))
