@@ -117,8 +117,8 @@ def fit(
         init = initialize(evidence, model, fill_gaps=method.fill_gaps)
         objective_evidence = (evidence if config.handedness_ramp is None
                               else evidence.weighted_by_handedness(*config.handedness_ramp))
-        params, reports, own_pose = run_stages(objective_evidence, init, model, prior, config, progress=progress,
-                                               dtype=dtype)
+        params, reports, weak = run_stages(objective_evidence, init, model, prior, config, progress=progress,
+                                           dtype=dtype)
     hand_size = objective_evidence.hand_size_px  # what the 2D term's factor used (FitConfig.kp2d_scale)
     motion = HandMotion(
         **{k: v.detach().cpu().to(torch.float64) for k, v in params.items()}, fps=obs.fps, side="right",
@@ -126,7 +126,7 @@ def fit(
         meta={"fit_config": config_to_dict(config), "init_source": init.source, "track_id": obs.track_id,
               "hand_size_px": round(hand_size, 1), "kp2d_weight_scale": round(config.kp2d_scale(hand_size), 3),
               # frames with evidence whose returned local pose is SLERP (FitConfig.gap_anchor_fraction)
-              "weak_frames_interpolated": int(((objective_evidence.confidence.sum(-1) > 0).cpu() & ~own_pose).sum()),
+              "weak_frames_interpolated": int(weak.sum()),
               "first_frame": int(obs.meta.get("first_frame", 0))},
     )
     if observations.side == "left":

@@ -13,8 +13,9 @@ lambda_tr=1, lambda_os=1, lambda_beta=10, lambda_2D=0.05, lambda_MP=300 (no
 translation smoothness listed for stage 2, so 0). Iterations, lr 0.05, the
 StepLR(200, 0.7) schedule and gradient clipping at 5 are the authors' code's.
 
-``default``: the paper's terms with eight changes measured on held-out generated
-sequences with 30% of frames missing (docs/fitting.md): the orientation data
+``default``: the paper's terms with these changes (the first four measured on held-out
+generated sequences with 30% of frames missing, those of issue 12 on its real-evidence
+tuning splits; docs/fitting.md): the orientation data
 weight is 10 in both stages (paper: 3 and 2), stage 2 keeps the translation
 smoothness of stage 1 (lambda_ts=5; without it the per-frame translation jitters
 in 2D), the prior weight is 3 (paper: 300, which for the shipped prior's latent

@@ -182,8 +182,6 @@ class _Problem:
         (``gap_pose`` "slerp")."""
         if bool(anchors.all()) or not bool(anchors.any()):
             return pose_aa
-        if anchors is self.has_evidence:
-            return fill_gaps_axis_angle(pose_aa, anchors, neighbours=self.gap_neighbours)
         return fill_gaps_axis_angle(pose_aa, anchors, self.times_s.to(self.device))
 
     def solve_gap_root(self, stage: StageConfig) -> None:
@@ -331,8 +329,8 @@ def run_stages(
     """Run ``config.stages`` on a right-hand track.
 
     Returns the final parameters (global_orient (T,3), hand_pose (T,15,3), transl (T,3),
-    betas (10,), axis-angle), one report per stage that ran, and the (T,) bool frames whose
-    returned local pose is their own fitted one (the others: SLERP, ``gap_pose``).
+    betas (10,), axis-angle), one report per stage that ran, and the (T,) bool frames with
+    evidence whose returned local pose is SLERP instead of their own (``pose_anchors``).
     """
     stages = list(config.stages)
     with _frozen(prior):
@@ -346,15 +344,16 @@ def run_stages(
         else:
             orient, pose, transl, betas = problem.current(last)
         pose_aa = rotmat_to_axis_angle(pose).detach()
-        own_pose = torch.ones(pose_aa.shape[0], dtype=torch.bool, device=pose_aa.device)
+        weak = torch.zeros_like(problem.has_evidence)
         if last is not None and "latent" in last.variables and config.gap_pose == "slerp":
-            own_pose = problem.pose_anchors()
-            pose_aa = problem.fill_gap_pose(pose_aa, own_pose)
+            anchors = problem.pose_anchors()
+            pose_aa = problem.fill_gap_pose(pose_aa, anchors)
+            weak = problem.has_evidence & ~anchors
         params = {
             "global_orient": rotmat_to_axis_angle(orient).detach(),
             "hand_pose": pose_aa,
             "transl": transl.detach().clone(),
             "betas": betas.detach().clone(),
         }
-    return params, reports, own_pose.cpu()
+    return params, reports, weak.cpu()
 
