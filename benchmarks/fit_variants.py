@@ -24,7 +24,7 @@ def replace_stage(config, name: str | None = None, iterations: int | None = None
 
 def replace_schedule(config, **schedule):
     """``config`` with these learning-rate schedule fields (StageConfig's ``lr``,
-    ``lr_step``, ``lr_gamma``) in every stage."""
+    ``lr_step``, ``lr_gamma``, ``lr_anneal``) in every stage."""
     return dataclasses.replace(config, stages=tuple(dataclasses.replace(s, **schedule) for s in config.stages))
 
 
@@ -115,6 +115,20 @@ def gap_anchor_variants(base) -> dict:
         base, gap_anchor_fraction=None)}
     out.update({f"gap pose anchored on frames of at least {f:g} x the median confidence": dataclasses.replace(
         base, gap_anchor_fraction=f) for f in GAP_ANCHOR_FRACTIONS})
+    return out
+
+
+#: ``StageConfig.lr_anneal`` fractions the tuning scripts try (every stage).
+LR_ANNEAL_FRACTIONS = (0.1, 0.2, 0.33, 0.5)
+
+
+def lr_anneal_variants(base) -> dict:
+    """``base`` with every stage's learning rate falling linearly towards zero over its
+    last ``LR_ANNEAL_FRACTIONS`` of iterations (``StageConfig.lr_anneal``), and without
+    (the default before)."""
+    out = {"learning rate not annealed (the default before)": replace_schedule(base, lr_anneal=0.0)}
+    out.update({f"learning rate annealed over the last {f:g} of each stage": replace_schedule(base, lr_anneal=f)
+                for f in LR_ANNEAL_FRACTIONS})
     return out
 
 

@@ -140,6 +140,34 @@ def test_divergence_guard_restarts_at_half_lr(sim, model, monkeypatch):
     assert all(np.isfinite(h["total"]) for h in report.history)
 
 
+def test_learning_rate_schedule_steps_then_anneals(sim, model, monkeypatch):
+    paper = preset("paper").stages[0]  # StepLR(200, 0.7) over 400 iterations, no anneal
+    opt = torch.optim.Adam([torch.zeros(1, requires_grad=True)], lr=paper.lr)
+    step_lr = torch.optim.lr_scheduler.StepLR(opt, step_size=paper.lr_step, gamma=paper.lr_gamma)
+    for t in range(paper.iterations):
+        assert paper.learning_rate(paper.lr, t) == opt.param_groups[0]["lr"]
+        opt.step()
+        step_lr.step()
+    stage = dataclasses.replace(quick("stage1", (20, 0)).stages[0], lr_step=10, lr_gamma=0.5, lr_anneal=0.25)
+    # halved at 10, then linear towards zero over the last 5 iterations
+    assert [stage.learning_rate(0.05, t) for t in (0, 10, 15, 16, 19)] == pytest.approx(
+        [0.05, 0.025, 0.025, 0.025 * 4 / 5, 0.025 / 5])
+    with pytest.raises(ValueError, match="lr_anneal"):
+        dataclasses.replace(stage, lr_anneal=1.5)
+
+    seen = []
+    original = torch.optim.Adam.step
+
+    def recording(self, *args, **kwargs):
+        seen.append(self.param_groups[0]["lr"])
+        return original(self, *args, **kwargs)
+
+    monkeypatch.setattr(torch.optim.Adam, "step", recording)
+    config = dataclasses.replace(quick("stage1", (20, 0)), stages=(stage,))
+    fit(sim.observations, config=config, model=model)
+    assert seen == [stage.learning_rate(stage.lr, t) for t in range(20)]
+
+
 def test_fit_is_deterministic(sim, model):
     a = fit(sim.observations, config=quick("stage1", (15, 0)), model=model)
     b = fit(sim.observations, config=quick("stage1", (15, 0)), model=model)

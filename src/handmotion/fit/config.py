@@ -98,6 +98,11 @@ class StageConfig:
     weights: LossWeights
     lr_step: int = 200  # StepLR step (iterations)
     lr_gamma: float = 0.7  # StepLR factor
+    # fraction of the iterations, at the stage's end, over which the learning rate falls
+    # linearly towards zero (times (iterations - t) / (fraction * iterations) at iteration t),
+    # so that the stage returns a converged iterate, not one of Adam's steps about the
+    # minimum; 0: none (the authors')
+    lr_anneal: float = 0.0
     grad_clip: float = 5.0  # max gradient norm
     max_restarts: int = 3  # NaN/divergence guard: restarts at half the learning rate
 
@@ -109,6 +114,15 @@ class StageConfig:
             raise ValueError(f"stage {self.name!r}: a pose residual corrects the decoded pose: it needs 'latent' too")
         if self.iterations < 0 or self.lr <= 0:
             raise ValueError(f"stage {self.name!r}: iterations must be >= 0 and lr > 0")
+        if not 0.0 <= self.lr_anneal <= 1.0:
+            raise ValueError(f"stage {self.name!r}: lr_anneal must be a fraction in [0, 1], got {self.lr_anneal}")
+
+    def learning_rate(self, base: float, t: int) -> float:
+        """The learning rate of iteration ``t`` (0-based) from ``base``: times ``lr_gamma``
+        every ``lr_step`` iterations (StepLR), then the ``lr_anneal`` ramp."""
+        lr = base * self.lr_gamma ** (t // self.lr_step)
+        span = self.lr_anneal * self.iterations
+        return lr * min(1.0, (self.iterations - t) / span) if span > 0 else lr
 
 
 #: The returned local pose on frames without evidence (no confident keypoint) of a fit

@@ -267,12 +267,13 @@ def _run_stage(problem: _Problem, stage: StageConfig, progress: bool) -> StageRe
     t0 = time.perf_counter()
     for attempt in range(stage.max_restarts + 1):
         opt = torch.optim.Adam(params, lr=lr)
-        sched = torch.optim.lr_scheduler.StepLR(opt, step_size=stage.lr_step, gamma=stage.lr_gamma)
         report.history.clear()
         first = None
         failed = False
         bar = tqdm(range(stage.iterations), desc=f"fit {stage.name}", disable=not progress, leave=False)
-        for _ in bar:
+        for t in bar:
+            for group in opt.param_groups:
+                group["lr"] = stage.learning_rate(lr, t)
             opt.zero_grad(set_to_none=True)
             terms = problem.terms(stage)
             total = _weighted_total(terms, stage)
@@ -284,7 +285,6 @@ def _run_stage(problem: _Problem, stage: StageConfig, progress: bool) -> StageRe
             total.backward()
             torch.nn.utils.clip_grad_norm_(params, stage.grad_clip)
             opt.step()
-            sched.step()
             report.history.append({"total": value, **{k: float(v.detach()) for k, v in terms.items()}})
             if progress:
                 bar.set_postfix(loss=f"{value:.4g}")
