@@ -29,8 +29,9 @@ its near-perfect start (the hand model's keypoints differ from a tracker's by a 
 2D says nothing about depth); and (issue 12) both stages penalise the translation's
 acceleration (``DEFAULT_TRANSL_ACCEL_WEIGHT``; not in the paper) and halve the learning
 rate every 50 iterations (``DEFAULT_LR_STEP``), which stop the per-frame translation
-jittering; and (issue 12) stage 2 of the clip priors (VAE, PCA) frees a per-frame pose
-residual on the decoded pose, held by its size and its velocity (``DEFAULT_RESIDUAL_WEIGHT``),
+jittering, and (issue 12) bring it linearly towards zero over each stage's last third
+(``DEFAULT_LR_ANNEAL``), so that the fit returns a converged iterate; and (issue 12)
+stage 2 of the clip priors (VAE, PCA) frees a per-frame pose residual on the decoded pose, held by its size and its velocity (``DEFAULT_RESIDUAL_WEIGHT``),
 so that the fit can keep real motion the prior does not reproduce (linear in time over
 frames without evidence), with the 3D landmark weight lowered to 1e5 (``fit``
 drops the residual where the evidence has no 3D landmarks: ``without_pose_residual``); and
@@ -269,6 +270,15 @@ DEFAULT_TRANSL_ACCEL_WEIGHT = 0.1
 #: protocol's tuning clips (``python benchmarks/video_tuning.py``).
 DEFAULT_LR_STEP = 50
 DEFAULT_LR_GAMMA = 0.5
+#: ``StageConfig.lr_anneal`` of both stages of ``default`` and ``fast`` (issue 12; not in the
+#: paper): over the last third of a stage's iterations the learning rate falls linearly
+#: towards zero. At the stepped schedule's last rate (0.0125 in stage 2) Adam still moves
+#: each frame's translation by millimetres per iteration about its minimum, so the returned
+#: wrist jittered where the detections hold still (the video protocol's bird: two more
+#: iterations moved it by up to 2.7 px; its largest frame-to-frame move 0.042 hand sizes
+#: against the detections' 0.009). Chosen on the video, rendered and real-motion tuning
+#: splits against 0.1, 0.2 and 0.5 (docs/benchmarks.md, "The learning rate's last steps").
+DEFAULT_LR_ANNEAL = 0.33
 
 
 #: The local pose ``default`` and ``fast`` return on frames without evidence
@@ -285,9 +295,9 @@ def default_stages(iterations: tuple[int, int] = DEFAULT_ITERATIONS) -> tuple[St
     """The ``default`` preset's stages: the paper's, with the measured changes of the
     module docstring."""
     s1, s2 = paper_stages(iterations)
-    s1 = dataclasses.replace(s1, lr_step=DEFAULT_LR_STEP, lr_gamma=DEFAULT_LR_GAMMA,
+    s1 = dataclasses.replace(s1, lr_step=DEFAULT_LR_STEP, lr_gamma=DEFAULT_LR_GAMMA, lr_anneal=DEFAULT_LR_ANNEAL,
                              weights=dataclasses.replace(s1.weights, orient=10.0, transl_accel=DEFAULT_TRANSL_ACCEL_WEIGHT))
-    s2 = dataclasses.replace(s2, lr_step=DEFAULT_LR_STEP, lr_gamma=DEFAULT_LR_GAMMA,
+    s2 = dataclasses.replace(s2, lr_step=DEFAULT_LR_STEP, lr_gamma=DEFAULT_LR_GAMMA, lr_anneal=DEFAULT_LR_ANNEAL,
                              variables=s2.variables + ("pose_residual",),
                              weights=dataclasses.replace(s2.weights, orient=10.0, transl_smooth=5.0, prior=3.0,
                                                          transl_accel=DEFAULT_TRANSL_ACCEL_WEIGHT,
