@@ -24,7 +24,7 @@ def replace_stage(config, name: str | None = None, iterations: int | None = None
 
 def replace_schedule(config, **schedule):
     """``config`` with these learning-rate schedule fields (StageConfig's ``lr``,
-    ``lr_step``, ``lr_gamma``, ``lr_anneal``) in every stage."""
+    ``lr_step``, ``lr_gamma``, ``lr_anneal``, ``lr_warmup``) in every stage."""
     return dataclasses.replace(config, stages=tuple(dataclasses.replace(s, **schedule) for s in config.stages))
 
 
@@ -129,6 +129,20 @@ def lr_anneal_variants(base) -> dict:
     out = {"learning rate not annealed (the default before)": replace_schedule(base, lr_anneal=0.0)}
     out.update({f"learning rate annealed over the last {f:g} of each stage": replace_schedule(base, lr_anneal=f)
                 for f in LR_ANNEAL_FRACTIONS})
+    return out
+
+
+#: ``StageConfig.lr_warmup`` fractions the tuning scripts try (every stage).
+LR_WARMUP_FRACTIONS = (0.05, 0.1, 0.2)
+
+
+def lr_warmup_variants(base) -> dict:
+    """``base`` with every stage's learning rate rising linearly over its first
+    ``LR_WARMUP_FRACTIONS`` of iterations (``StageConfig.lr_warmup``), and without (the
+    default before)."""
+    out = {"learning rate without warmup (the default before)": replace_schedule(base, lr_warmup=0.0)}
+    out.update({f"learning rate warmed up over the first {f:g} of each stage": replace_schedule(base, lr_warmup=f)
+                for f in LR_WARMUP_FRACTIONS})
     return out
 
 

@@ -148,12 +148,15 @@ def test_learning_rate_schedule_steps_then_anneals(sim, model, monkeypatch):
         assert paper.learning_rate(paper.lr, t) == opt.param_groups[0]["lr"]
         opt.step()
         step_lr.step()
-    stage = dataclasses.replace(quick("stage1", (20, 0)).stages[0], lr_step=10, lr_gamma=0.5, lr_anneal=0.25)
-    # halved at 10, then linear towards zero over the last 5 iterations
-    assert [stage.learning_rate(0.05, t) for t in (0, 10, 15, 16, 19)] == pytest.approx(
-        [0.05, 0.025, 0.025, 0.025 * 4 / 5, 0.025 / 5])
-    with pytest.raises(ValueError, match="lr_anneal"):
-        dataclasses.replace(stage, lr_anneal=1.5)
+    stage = dataclasses.replace(quick("stage1", (20, 0)).stages[0], lr_step=10, lr_gamma=0.5, lr_anneal=0.25,
+                                lr_warmup=0.2)
+    # up from a quarter over the first 4 iterations, halved at 10, then linear towards zero
+    # over the last 5
+    assert [stage.learning_rate(0.05, t) for t in (0, 2, 3, 9, 10, 15, 16, 19)] == pytest.approx(
+        [0.05 / 4, 0.05 * 3 / 4, 0.05, 0.05, 0.025, 0.025, 0.025 * 4 / 5, 0.025 / 5])
+    for field in ("lr_anneal", "lr_warmup"):
+        with pytest.raises(ValueError, match=field):
+            dataclasses.replace(stage, **{field: 1.5})
 
     seen = []
     original = torch.optim.Adam.step

@@ -104,6 +104,11 @@ class StageConfig:
     # so that the stage returns a converged iterate, not one of Adam's steps about the
     # minimum; 0: none (the authors')
     lr_anneal: float = 0.0
+    # fraction of the iterations, at the stage's start, over which the learning rate rises
+    # linearly from 1 / (fraction * iterations) of its value (times (t + 1) / (fraction *
+    # iterations) at iteration t): Adam's first step moves every variable by the full rate
+    # in the sign of its gradient (metres for the translation); 0: none (the authors')
+    lr_warmup: float = 0.0
     grad_clip: float = 5.0  # max gradient norm
     max_restarts: int = 3  # NaN/divergence guard: restarts at half the learning rate
 
@@ -115,15 +120,20 @@ class StageConfig:
             raise ValueError(f"stage {self.name!r}: a pose residual corrects the decoded pose: it needs 'latent' too")
         if self.iterations < 0 or self.lr <= 0:
             raise ValueError(f"stage {self.name!r}: iterations must be >= 0 and lr > 0")
-        if not 0.0 <= self.lr_anneal <= 1.0:
-            raise ValueError(f"stage {self.name!r}: lr_anneal must be a fraction in [0, 1], got {self.lr_anneal}")
+        for field in ("lr_anneal", "lr_warmup"):
+            if not 0.0 <= getattr(self, field) <= 1.0:
+                raise ValueError(f"stage {self.name!r}: {field} must be a fraction in [0, 1], got {getattr(self, field)}")
 
     def learning_rate(self, base: float, t: int) -> float:
         """The learning rate of iteration ``t`` (0-based) from ``base``: times ``lr_gamma``
-        every ``lr_step`` iterations (StepLR), then the ``lr_anneal`` ramp."""
+        every ``lr_step`` iterations (StepLR), times the ``lr_warmup`` and ``lr_anneal`` ramps."""
         lr = base * self.lr_gamma ** (t // self.lr_step)
-        span = self.lr_anneal * self.iterations
-        return lr * min(1.0, (self.iterations - t) / span) if span > 0 else lr
+        warmup, anneal = self.lr_warmup * self.iterations, self.lr_anneal * self.iterations
+        if warmup > 0:
+            lr *= min(1.0, (t + 1) / warmup)
+        if anneal > 0:
+            lr *= min(1.0, (self.iterations - t) / anneal)
+        return lr
 
 
 #: The returned local pose on frames without evidence (no confident keypoint) of a fit
