@@ -30,7 +30,8 @@ its near-perfect start (the hand model's keypoints differ from a tracker's by a 
 acceleration (``DEFAULT_TRANSL_ACCEL_WEIGHT``; not in the paper) and halve the learning
 rate every 50 iterations (``DEFAULT_LR_STEP``), which stop the per-frame translation
 jittering, and (issue 12) bring it linearly towards zero over each stage's last third
-(``DEFAULT_LR_ANNEAL``), so that the fit returns a converged iterate; and (issue 12)
+(``DEFAULT_LR_ANNEAL``), so that the fit returns a converged iterate, after raising it
+linearly over each stage's first tenth (``DEFAULT_LR_WARMUP``); and (issue 12)
 stage 2 of the clip priors (VAE, PCA) frees a per-frame pose residual on the decoded pose, held by its size and its velocity (``DEFAULT_RESIDUAL_WEIGHT``),
 so that the fit can keep real motion the prior does not reproduce (linear in time over
 frames without evidence), with the 3D landmark weight lowered to 1e5 (``fit``
@@ -287,8 +288,17 @@ DEFAULT_LR_GAMMA = 0.5
 #: wrist jittered where the detections hold still (the video protocol's bird: two more
 #: iterations moved it by up to 2.7 px; its largest frame-to-frame move 0.042 hand sizes
 #: against the detections' 0.009). Chosen on the video, rendered and real-motion tuning
-#: splits against 0.1, 0.2 and 0.5 (docs/benchmarks.md, "The learning rate's last steps").
+#: splits against 0.1, 0.2 and 0.5 (docs/benchmarks.md, "The learning rate's first and last steps").
 DEFAULT_LR_ANNEAL = 0.33
+#: ``StageConfig.lr_warmup`` of both stages of ``default`` and ``fast`` (issue 12; not in the
+#: paper): over the first tenth of a stage's iterations the learning rate rises linearly
+#: to its value. Adam's first step moves every variable by the full rate in the sign of its
+#: gradient: 5 cm along each axis for every frame's translation at 0.05, and at stage 2's
+#: start, where the prior's decoded pose replaces stage 1's, that throws a large hand
+#: further from its keypoints than the 2D term's robust scale (40 px), where it has little
+#: pull to bring it back. Chosen on the video, rendered and real-motion tuning splits
+#: against 0.05 and 0.2 (docs/benchmarks.md, "The learning rate's first and last steps").
+DEFAULT_LR_WARMUP = 0.1
 
 
 #: The local pose ``default`` and ``fast`` return on frames without evidence
@@ -306,8 +316,9 @@ def default_stages(iterations: tuple[int, int] = DEFAULT_ITERATIONS) -> tuple[St
     module docstring."""
     s1, s2 = paper_stages(iterations)
     s1 = dataclasses.replace(s1, lr_step=DEFAULT_LR_STEP, lr_gamma=DEFAULT_LR_GAMMA, lr_anneal=DEFAULT_LR_ANNEAL,
-                             weights=dataclasses.replace(s1.weights, orient=10.0, transl_accel=DEFAULT_TRANSL_ACCEL_WEIGHT))
+                             lr_warmup=DEFAULT_LR_WARMUP, weights=dataclasses.replace(s1.weights, orient=10.0, transl_accel=DEFAULT_TRANSL_ACCEL_WEIGHT))
     s2 = dataclasses.replace(s2, lr_step=DEFAULT_LR_STEP, lr_gamma=DEFAULT_LR_GAMMA, lr_anneal=DEFAULT_LR_ANNEAL,
+                             lr_warmup=DEFAULT_LR_WARMUP,
                              variables=s2.variables + ("pose_residual",),
                              weights=dataclasses.replace(s2.weights, orient=10.0, transl_smooth=5.0, prior=3.0,
                                                          transl_accel=DEFAULT_TRANSL_ACCEL_WEIGHT,
