@@ -293,10 +293,11 @@ DEFAULT_LR_GAMMA = 0.5
 #: paper): over the last third of a stage's iterations the learning rate falls linearly
 #: towards zero. At the stepped schedule's last rate (0.0125 in stage 2) Adam still moves
 #: each frame's translation by millimetres per iteration about its minimum, so the returned
-#: wrist jittered where the detections hold still (the video protocol's bird: two more
-#: iterations moved it by up to 2.7 px; its largest frame-to-frame move 0.042 hand sizes
-#: against the detections' 0.009). Chosen on the video, rendered and real-motion tuning
-#: splits against 0.1, 0.2 and 0.5 (docs/benchmarks.md, "The learning rate's first and last steps").
+#: wrist jittered where the detections hold still (the video protocol's bird, a hand held
+#: still: the fitted wrist's largest frame-to-frame move 0.042 hand sizes against the
+#: reference's 0.028; 0.021 with both ramps). Chosen on the video, rendered and real-motion
+#: tuning splits against 0.1, 0.2 and 0.5 (docs/benchmarks.md, "The learning rate's first
+#: and last steps").
 DEFAULT_LR_ANNEAL = 0.33
 #: ``StageConfig.lr_warmup`` of both stages of ``default`` and ``fast`` (issue 12; not in the
 #: paper): over the first tenth of a stage's iterations the learning rate rises linearly
