@@ -24,7 +24,7 @@ def replace_stage(config, name: str | None = None, iterations: int | None = None
 
 def replace_schedule(config, **schedule):
     """``config`` with these learning-rate schedule fields (StageConfig's ``lr``,
-    ``lr_step``, ``lr_gamma``, ``lr_anneal``, ``lr_warmup``, ``lr_ramp_variables``) in every stage."""
+    ``lr_step``, ``lr_gamma``, ``lr_anneal``, ``lr_warmup``) in every stage."""
     return dataclasses.replace(config, stages=tuple(dataclasses.replace(s, **schedule) for s in config.stages))
 
 
@@ -144,15 +144,6 @@ def lr_warmup_variants(base) -> dict:
     out.update({f"learning rate warmed up over the first {f:g} of each stage": replace_schedule(base, lr_warmup=f)
                 for f in LR_WARMUP_FRACTIONS})
     return out
-
-
-def lr_ramp_scope_variants(base) -> dict:
-    """``base`` with its learning-rate ramps (``lr_warmup``, ``lr_anneal``) on the root's
-    variables only (``StageConfig.lr_ramp_variables``; the latent, pose residual and shape
-    keep the stepped rate), and on every variable."""
-    return {"learning rate ramps on every variable": replace_schedule(base, lr_ramp_variables=None),
-            "learning rate ramps on the root only (orientation, translation)": replace_schedule(
-                base, lr_ramp_variables=("global_orient", "transl"))}
 
 
 def pick(variants: dict[str, T], patterns: Sequence[str] | None) -> dict[str, T]:

@@ -157,24 +157,18 @@ def test_learning_rate_schedule_steps_then_anneals(sim, model, monkeypatch):
     for field in ("lr_anneal", "lr_warmup"):
         with pytest.raises(ValueError, match=field):
             dataclasses.replace(stage, **{field: 1.5})
-    with pytest.raises(ValueError, match="lr_ramp_variables"):
-        dataclasses.replace(stage, lr_ramp_variables=("wrist",))
-    root_only = dataclasses.replace(stage, lr_ramp_variables=("global_orient", "transl"))
-    assert root_only.learning_rate(0.05, 0, "transl") == pytest.approx(0.05 / 4)
-    assert root_only.learning_rate(0.05, 0, "betas") == 0.05 and root_only.learning_rate(0.05, 19, "betas") == 0.025
 
     seen = []
     original = torch.optim.Adam.step
 
     def recording(self, *args, **kwargs):
-        seen.append({g["variable"]: g["lr"] for g in self.param_groups})
+        seen.append(self.param_groups[0]["lr"])
         return original(self, *args, **kwargs)
 
     monkeypatch.setattr(torch.optim.Adam, "step", recording)
-    for s in (stage, root_only):
-        seen.clear()
-        fit(sim.observations, config=dataclasses.replace(quick("stage1", (20, 0)), stages=(s,)), model=model)
-        assert seen == [{v: s.learning_rate(s.lr, t, v) for v in s.variables} for t in range(20)]
+    config = dataclasses.replace(quick("stage1", (20, 0)), stages=(stage,))
+    fit(sim.observations, config=config, model=model)
+    assert seen == [stage.learning_rate(stage.lr, t) for t in range(20)]
 
 
 def test_fit_is_deterministic(sim, model):

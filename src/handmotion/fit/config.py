@@ -110,9 +110,6 @@ class StageConfig:
     # iterations) at iteration t): Adam's first step moves every variable by the full rate
     # in the sign of its gradient (metres for the translation); 0: none (the authors')
     lr_warmup: float = 0.0
-    # the variables the two ramps apply to (None: every variable the stage frees); the
-    # others keep the stepped rate
-    lr_ramp_variables: tuple[str, ...] | None = None
     grad_clip: float = 5.0  # max gradient norm
     max_restarts: int = 3  # NaN/divergence guard: restarts at half the learning rate
 
@@ -124,19 +121,14 @@ class StageConfig:
             raise ValueError(f"stage {self.name!r}: a pose residual corrects the decoded pose: it needs 'latent' too")
         if self.iterations < 0 or self.lr <= 0:
             raise ValueError(f"stage {self.name!r}: iterations must be >= 0 and lr > 0")
-        if self.lr_ramp_variables is not None and not set(self.lr_ramp_variables) <= set(VARIABLES):
-            raise ValueError(f"stage {self.name!r}: lr_ramp_variables must be among {VARIABLES}, got {self.lr_ramp_variables}")
         for field in ("lr_anneal", "lr_warmup"):
             if not 0.0 <= getattr(self, field) <= 1.0:
                 raise ValueError(f"stage {self.name!r}: {field} must be a fraction in [0, 1], got {getattr(self, field)}")
 
-    def learning_rate(self, base: float, t: int, variable: str | None = None) -> float:
-        """The learning rate of ``variable`` at iteration ``t`` (0-based) from ``base``: times
-        ``lr_gamma`` every ``lr_step`` iterations (StepLR), times the ``lr_warmup`` and
-        ``lr_anneal`` ramps where they apply to it (``lr_ramp_variables``)."""
+    def learning_rate(self, base: float, t: int) -> float:
+        """The learning rate of iteration ``t`` (0-based) from ``base``: times ``lr_gamma``
+        every ``lr_step`` iterations (StepLR), times the ``lr_warmup`` and ``lr_anneal`` ramps."""
         lr = base * self.lr_gamma ** (t // self.lr_step)
-        if self.lr_ramp_variables is not None and variable not in self.lr_ramp_variables:
-            return lr
         warmup, anneal = self.lr_warmup * self.iterations, self.lr_anneal * self.iterations
         if warmup > 0:
             lr *= min(1.0, (t + 1) / warmup)

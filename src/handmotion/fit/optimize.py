@@ -261,20 +261,19 @@ def _weighted_total(terms: dict[str, torch.Tensor], stage: StageConfig) -> torch
 
 def _run_stage(problem: _Problem, stage: StageConfig, progress: bool) -> StageReport:
     report = StageReport(stage.name)
-    names = [v for v in stage.variables if v in problem.vars]
-    params = [problem.vars[v] for v in names]
+    params = [problem.vars[v] for v in stage.variables if v in problem.vars]
     start_state = problem.snapshot()
     lr = stage.lr
     t0 = time.perf_counter()
     for attempt in range(stage.max_restarts + 1):
-        opt = torch.optim.Adam([{"params": [problem.vars[v]], "variable": v} for v in names], lr=lr)
+        opt = torch.optim.Adam(params, lr=lr)
         report.history.clear()
         first = None
         failed = False
         bar = tqdm(range(stage.iterations), desc=f"fit {stage.name}", disable=not progress, leave=False)
         for t in bar:
             for group in opt.param_groups:
-                group["lr"] = stage.learning_rate(lr, t, group["variable"])
+                group["lr"] = stage.learning_rate(lr, t)
             opt.zero_grad(set_to_none=True)
             terms = problem.terms(stage)
             total = _weighted_total(terms, stage)
