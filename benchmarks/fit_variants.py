@@ -118,29 +118,20 @@ def gap_anchor_variants(base) -> dict:
     return out
 
 
-#: ``StageConfig.lr_anneal`` fractions the tuning scripts try (every stage).
+#: ``StageConfig.lr_anneal`` and ``lr_warmup`` fractions the tuning scripts try (every stage).
 LR_ANNEAL_FRACTIONS = (0.1, 0.2, 0.33, 0.5)
+LR_WARMUP_FRACTIONS = (0.05, 0.1, 0.2)
 
 
-def lr_anneal_variants(base) -> dict:
+def lr_schedule_variants(base) -> dict:
     """``base`` with every stage's learning rate falling linearly towards zero over its
-    last ``LR_ANNEAL_FRACTIONS`` of iterations (``StageConfig.lr_anneal``), and without
+    last ``LR_ANNEAL_FRACTIONS`` of iterations (``StageConfig.lr_anneal``) and rising
+    linearly over its first ``LR_WARMUP_FRACTIONS`` (``lr_warmup``), each ramp also off
     (the default before)."""
     out = {"learning rate not annealed (the default before)": replace_schedule(base, lr_anneal=0.0)}
     out.update({f"learning rate annealed over the last {f:g} of each stage": replace_schedule(base, lr_anneal=f)
                 for f in LR_ANNEAL_FRACTIONS})
-    return out
-
-
-#: ``StageConfig.lr_warmup`` fractions the tuning scripts try (every stage).
-LR_WARMUP_FRACTIONS = (0.05, 0.1, 0.2)
-
-
-def lr_warmup_variants(base) -> dict:
-    """``base`` with every stage's learning rate rising linearly over its first
-    ``LR_WARMUP_FRACTIONS`` of iterations (``StageConfig.lr_warmup``), and without (the
-    default before)."""
-    out = {"learning rate without warmup (the default before)": replace_schedule(base, lr_warmup=0.0)}
+    out["learning rate without warmup (the default before)"] = replace_schedule(base, lr_warmup=0.0)
     out.update({f"learning rate warmed up over the first {f:g} of each stage": replace_schedule(base, lr_warmup=f)
                 for f in LR_WARMUP_FRACTIONS})
     return out

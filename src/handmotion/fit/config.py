@@ -32,9 +32,10 @@ rate every 50 iterations (``DEFAULT_LR_STEP``), which stop the per-frame transla
 jittering, and (issue 12) bring it linearly towards zero over each stage's last third
 (``DEFAULT_LR_ANNEAL``), so that the fit returns a converged iterate, after raising it
 linearly over each stage's first tenth (``DEFAULT_LR_WARMUP``); and (issue 12)
-stage 2 of the clip priors (VAE, PCA) frees a per-frame pose residual on the decoded pose, held by its size and its velocity (``DEFAULT_RESIDUAL_WEIGHT``),
-so that the fit can keep real motion the prior does not reproduce (linear in time over
-frames without evidence), with the 3D landmark weight lowered to 1e5 (``fit``
+stage 2 of the clip priors (VAE, PCA) frees a per-frame pose residual on the decoded
+pose, held by its size and its velocity (``DEFAULT_RESIDUAL_WEIGHT``), so that the fit
+can keep real motion the prior does not reproduce (linear in time over frames without
+evidence), with the 3D landmark weight lowered to 1e5 (``fit``
 drops the residual where the evidence has no 3D landmarks: ``without_pose_residual``); and
 (issue 12) the local pose returned on frames without evidence is SLERP between the fitted
 poses either side (``DEFAULT_GAP_POSE``), not the prior's decode; and (issue 12) the
@@ -316,10 +317,11 @@ def default_stages(iterations: tuple[int, int] = DEFAULT_ITERATIONS) -> tuple[St
     """The ``default`` preset's stages: the paper's, with the measured changes of the
     module docstring."""
     s1, s2 = paper_stages(iterations)
-    s1 = dataclasses.replace(s1, lr_step=DEFAULT_LR_STEP, lr_gamma=DEFAULT_LR_GAMMA, lr_anneal=DEFAULT_LR_ANNEAL,
-                             lr_warmup=DEFAULT_LR_WARMUP, weights=dataclasses.replace(s1.weights, orient=10.0, transl_accel=DEFAULT_TRANSL_ACCEL_WEIGHT))
-    s2 = dataclasses.replace(s2, lr_step=DEFAULT_LR_STEP, lr_gamma=DEFAULT_LR_GAMMA, lr_anneal=DEFAULT_LR_ANNEAL,
-                             lr_warmup=DEFAULT_LR_WARMUP,
+    schedule = dict(lr_step=DEFAULT_LR_STEP, lr_gamma=DEFAULT_LR_GAMMA, lr_anneal=DEFAULT_LR_ANNEAL,
+                    lr_warmup=DEFAULT_LR_WARMUP)  # both stages
+    s1 = dataclasses.replace(s1, **schedule, weights=dataclasses.replace(
+        s1.weights, orient=10.0, transl_accel=DEFAULT_TRANSL_ACCEL_WEIGHT))
+    s2 = dataclasses.replace(s2, **schedule,
                              variables=s2.variables + ("pose_residual",),
                              weights=dataclasses.replace(s2.weights, orient=10.0, transl_smooth=5.0, prior=3.0,
                                                          transl_accel=DEFAULT_TRANSL_ACCEL_WEIGHT,

@@ -69,7 +69,7 @@ class StageReport:
     history: list[dict[str, float]] = field(default_factory=list)
     seconds: float = 0.0
     restarts: int = 0
-    final_lr: float = 0.0
+    final_lr: float = 0.0  # base rate of the finished attempt (halved per restart; learning_rate schedules it)
 
     @property
     def final(self) -> dict[str, float]:
