@@ -384,7 +384,9 @@ def test_2d_weight_for_a_reference_hand_size(sim, model):
     """``kp2d_reference_px``: the 2D term of a hand smaller than the reference times
     (reference / the track's hand size)^2, and of a larger hand as it is. At the track's own
     hand size and at half of it nothing changes; a reference 10x the hand weighs the 2D term
-    100x, and the fitted hand then reprojects closer to its keypoints."""
+    100x, and the fitted hand then reprojects closer to its keypoints; with
+    ``kp2d_reference_lightens`` a reference half the hand weighs it 0.25x, and the hand
+    reprojects further from them."""
     from handmotion.fit.evidence import Evidence
     from handmotion.geometry.camera import project_points
 
@@ -412,6 +414,11 @@ def test_2d_weight_for_a_reference_hand_size(sim, model):
     assert err_heavy < 0.9 * err_plain
     assert heavy.meta["kp2d_weight_scale"] == pytest.approx(100.0) and plain.meta["kp2d_weight_scale"] == 1.0
     assert heavy.meta["hand_size_px"] == pytest.approx(size, abs=0.05)
+    # kp2d_reference_lightens: a hand larger than the reference gets the 2D term lighter too
+    light, err_light = reprojection_px(dataclasses.replace(base, kp2d_reference_px=0.5 * size,
+                                                           kp2d_reference_lightens=True))
+    assert light.meta["kp2d_weight_scale"] == pytest.approx(0.25, rel=1e-3)
+    assert err_light > 1.05 * err_plain
     with pytest.raises(ValueError, match="kp2d_reference_px"):
         dataclasses.replace(base, kp2d_reference_px=0.0)
 

@@ -165,6 +165,9 @@ class FitConfig:
     # weights in image pixels (gm_sigma_px stays in image pixels); None: image pixels for
     # every hand (the paper).
     kp2d_reference_px: float | None = None
+    # True: hands larger than kp2d_reference_px get their 2D term times (R / S)^2 < 1 as
+    # well, so the 2D weight is per hand size for every hand
+    kp2d_reference_lightens: bool = False
     overlap: int = 16  # frames shared by neighbouring prior windows (authors' code: 16)
     seed: int = 0
     preset: str = "custom"
@@ -188,9 +191,12 @@ class FitConfig:
     handedness_ramp: tuple[float, float] | None = None
 
     def kp2d_scale(self, hand_size_px: float) -> float:
-        """The factor (>= 1) on the 2D term of a track whose hand is ``hand_size_px``
-        pixels (``kp2d_reference_px``)."""
-        return 1.0 if self.kp2d_reference_px is None else max(1.0, (self.kp2d_reference_px / hand_size_px) ** 2)
+        """The factor on the 2D term of a track whose hand is ``hand_size_px`` pixels
+        (``kp2d_reference_px``; >= 1 unless ``kp2d_reference_lightens``)."""
+        if self.kp2d_reference_px is None:
+            return 1.0
+        factor = (self.kp2d_reference_px / hand_size_px) ** 2
+        return factor if self.kp2d_reference_lightens else max(1.0, factor)
 
     def __post_init__(self) -> None:
         if self.shape_prior_centre not in ("zero", "init"):
