@@ -219,6 +219,9 @@ def test_default_preset_documents_its_departures_from_the_paper():
     assert preset("paper").handedness_ramp is None
     assert preset("default").kp2d_reference_px == preset("fast").kp2d_reference_px == 250.0
     assert preset("paper").kp2d_reference_px is None
+    assert preset("default").kp2d_reference_lightens and preset("fast").kp2d_reference_lightens
+    assert not preset("paper").kp2d_reference_lightens
+    assert preset("default").kp2d_scale(500.0) == pytest.approx(0.25) and preset("paper").kp2d_scale(500.0) == 1.0
 
 
 def test_pose_residual_runs_only_with_3d_landmarks(sim, model):
@@ -396,7 +399,8 @@ def test_2d_weight_for_a_reference_hand_size(sim, model):
     big = obs.replace(K=K2, keypoints2d_px=obs.keypoints2d_px * 2.0, image_size=tuple(2 * s for s in obs.image_size))
     size = Evidence.from_observations(obs).hand_size_px
     assert Evidence.from_observations(big).hand_size_px == pytest.approx(2.0 * size)
-    base = dataclasses.replace(preset("fast", iterations=(5, 10)), kp2d_reference_px=None)  # image pixels
+    base = dataclasses.replace(preset("fast", iterations=(5, 10)), kp2d_reference_px=None,
+                               kp2d_reference_lightens=False)  # image pixels
 
     def reprojection_px(config):
         motion = fit(obs, config=config, model=model).motion

@@ -41,8 +41,8 @@ drops the residual where the evidence has no 3D landmarks: ``without_pose_residu
 poses either side (``DEFAULT_GAP_POSE``), not the prior's decode; and (issue 12) the
 objective weighs each frame's keypoints by the detector's certainty about the hand's side
 (``DEFAULT_HANDEDNESS_RAMP``; evidence without a handedness score is unchanged); and (issue
-12) the 2D term of a hand smaller than ``DEFAULT_KP2D_REFERENCE_PX`` pixels is weighed up
-to what it would weigh on a hand of that size (larger hands keep image pixels); and (issue
+12) the 2D term of every hand weighs what it would weigh on a hand of
+``DEFAULT_KP2D_REFERENCE_PX`` pixels (smaller hands up, larger ones down); and (issue
 12) after each stage the orientation and translation over frames without evidence are
 solved exactly for the stage's smoothness terms (``solve_gap_root``, fit/gaps.py): Adam
 leaves a long gap's slow modes far from their minimiser, and the fitted hand then bulges
@@ -162,8 +162,8 @@ class FitConfig:
     # S < kp2d_reference_px pixels (median keypoint-box diagonal, Evidence.hand_size_px)
     # has its 2D term times (kp2d_reference_px / S)^2, so a given error relative to a small
     # hand weighs what it weighs on a hand of the reference size; larger hands keep the
-    # weights in image pixels (gm_sigma_px stays in image pixels); None: image pixels for
-    # every hand (the paper).
+    # weights in image pixels unless kp2d_reference_lightens (gm_sigma_px stays in image
+    # pixels); None: image pixels for every hand (the paper).
     kp2d_reference_px: float | None = None
     # True: hands larger than kp2d_reference_px get their 2D term times (R / S)^2 < 1 as
     # well, so the 2D weight is per hand size for every hand
@@ -345,13 +345,19 @@ def default_stages(iterations: tuple[int, int] = DEFAULT_ITERATIONS) -> tuple[St
 #: (docs/benchmarks.md, "Handedness certainty"), against ramps 0.6 -> 0.9 and 0.5 -> 0.75.
 DEFAULT_HANDEDNESS_RAMP = (0.5, 0.9)
 #: ``FitConfig.kp2d_reference_px`` of ``default`` and ``fast`` (issue 12; not in the paper):
-#: the 2D weights (0.05) hold for hands whose keypoint box is 250 px across or more; a
-#: smaller track's 2D term is times (250 / its hand size in px)^2. In image pixels one
-#: weight counts for little on the small hands of the shared ASL clips (55-83 px) and the
-#: renders (99-259 px); lighter weights for large hands let human_hand_video (318 px)
-#: drift off its hand, so those stay as they were. Chosen on the video and rendered tuning
-#: splits against 150 and 350 px (docs/benchmarks.md, "The 2D weight by hand size").
+#: the 2D weights (0.05) hold for a hand whose keypoint box is 250 px across; a track's 2D
+#: term is times (250 / its hand size in px)^2. In image pixels one weight counts for
+#: little on the small hands of the shared ASL clips (55-83 px) and the renders (99-259
+#: px). Chosen on the video and rendered tuning splits against 150 and 350 px
+#: (docs/benchmarks.md, "The 2D weight by hand size").
 DEFAULT_KP2D_REFERENCE_PX = 250.0
+#: ``FitConfig.kp2d_reference_lightens`` of ``default`` and ``fast``: hands larger than
+#: 250 px get the lighter 2D term too. Dropped at 4eeb950, when it let human_hand_video
+#: (318 px) drift off its hand; restored once the learning-rate warmup kept Adam's first
+#: step from throwing the hand. Chosen on the real-motion training split (8.95 -> 8.78 mm;
+#: the rendered and video tuning splits tie; docs/benchmarks.md, "The 2D weight per hand
+#: size for large hands too").
+DEFAULT_KP2D_REFERENCE_LIGHTENS = True
 #: ``FitConfig.gap_transl_accel`` of ``default`` and ``fast`` (issue 12; not in the paper):
 #: the translation acceleration weight of the root's solve over frames without evidence,
 #: 30x the stages' ``DEFAULT_TRANSL_ACCEL_WEIGHT``. A heavier weight carries a hand through
@@ -389,6 +395,7 @@ def preset(name: str = "default", method: str = DEFAULT_METHOD, seed: int = 0,
                      shape_prior_centre=centre, gap_pose="fitted" if name == "paper" else DEFAULT_GAP_POSE,
                      handedness_ramp=None if name == "paper" else DEFAULT_HANDEDNESS_RAMP,
                      kp2d_reference_px=None if name == "paper" else DEFAULT_KP2D_REFERENCE_PX,
+                     kp2d_reference_lightens=name != "paper" and DEFAULT_KP2D_REFERENCE_LIGHTENS,
                      solve_gap_root=name != "paper", gap_transl_accel=None if name == "paper" else DEFAULT_GAP_TRANSL_ACCEL,
                      gap_anchor_fraction=None if name == "paper" else DEFAULT_GAP_ANCHOR_FRACTION)
 
