@@ -25,7 +25,7 @@ from handmotion.evaluate.video_protocol import REPORT_CLIPS, TUNE_CLIPS, VideoSe
 from handmotion.fit import preset
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from fit_variants import gap_anchor_variants, gap_root_variants, handedness_variants, kp2d_reference_variants, lr_schedule_variants, pick, replace_schedule, replace_stage, residual_variants  # noqa: E402
+from fit_variants import gap_anchor_variants, gap_root_variants, handedness_variants, kp2d_reference_variants, landmarks3d_lateral_variants, lr_schedule_variants, pick, replace_schedule, replace_stage, residual_variants  # noqa: E402
 
 
 def variants() -> dict[str, object]:
@@ -39,7 +39,7 @@ def variants() -> dict[str, object]:
     out["learning rate 0.7x every 200, acceleration 0 (main before issue 12's video work)"] = replace_schedule(
         replace_stage(base, None, transl_accel=0.0), lr_step=200, lr_gamma=0.7)
     out["learning rate halved every 25 iterations"] = replace_schedule(base, lr_step=25, lr_gamma=0.5)
-    out["shipped default (acceleration 0.1, learning rate halved every 50 iterations, pose residual 10 / 3, 3D weight 1e5, handedness ramp 0.5 -> 0.9, 2D weight up for hands under 250 px, root over gaps solved, gap acceleration 3)"] = base
+    out["shipped default (preset('default'), docs/fitting.md)"] = base
     for w in (0.02, 0.1, 0.2, 0.5):
         out[f"2D weight {w:g} in stage 2"] = replace_stage(base, "stage2", kp2d=w)
     out.update(residual_variants(base))
@@ -48,6 +48,7 @@ def variants() -> dict[str, object]:
     out.update(gap_root_variants(base))
     out.update(gap_anchor_variants(base))
     out.update(lr_schedule_variants(base))
+    out.update(landmarks3d_lateral_variants(base))
     return out
 
 
