@@ -143,14 +143,3 @@ def lr_schedule_variants(base) -> dict:
 def pick(variants: dict[str, T], patterns: Sequence[str] | None) -> dict[str, T]:
     """The variants whose name contains one of ``patterns`` (None: all of them)."""
     return {k: v for k, v in variants.items() if patterns is None or any(p in k for p in patterns)}
-
-
-#: ``FitConfig.landmarks3d_lateral`` values the tuning scripts try (1: the default).
-LANDMARKS3D_LATERAL = (0.5, 0.25, 0.1, 0.0)
-
-
-def landmarks3d_lateral_variants(base) -> dict:
-    """``base`` with the 3D landmark residual across the camera ray weighted by each of
-    ``LANDMARKS3D_LATERAL`` (its depth component at 1)."""
-    return {f"3D landmarks across the ray weighted {a:g}, along it 1": dataclasses.replace(base, landmarks3d_lateral=a)
-            for a in LANDMARKS3D_LATERAL}

@@ -114,25 +114,3 @@ def test_landmark3d_loss_is_origin_free_robust_and_confidence_masked():
     loss = landmark3d_loss(j, far, conf, 0.01)
     loss.backward()
     assert float(loss.detach()) == pytest.approx(0.0, abs=1e-20) and float(j.grad[:, 5].abs().max()) == 0.0
-
-
-def test_landmark3d_loss_lateral_weight_splits_the_residual_along_the_camera_ray():
-    """``lateral_weight``: the residual's component across the ray from the camera to the
-    joints' centroid is weighed by it, the component along the ray (depth) by 1."""
-    from handmotion.fit.losses import landmark3d_loss
-
-    g = torch.Generator().manual_seed(1)
-    joints = torch.randn(3, 21, 3, generator=g, dtype=torch.float64) * 0.03
-    joints = joints - joints.mean(-2, keepdim=True) + torch.tensor([0.0, 0.0, 0.5], dtype=torch.float64)  # on the axis
-    conf = torch.ones(3, 21, dtype=torch.float64)
-    across, along = joints.clone(), joints.clone()
-    across[:, 7] += torch.tensor([0.003, -0.002, 0.0], dtype=torch.float64)  # across the ray (z)
-    along[:, 7] += torch.tensor([0.0, 0.0, 0.003], dtype=torch.float64)
-    full = float(landmark3d_loss(joints, across, conf, 0.01))
-    assert full > 0
-    assert float(landmark3d_loss(joints, across, conf, 0.01, lateral_weight=0.0)) == pytest.approx(0.0, abs=1e-20)
-    # with a scale far above the residuals Geman-McClure is quadratic: half the weight, half the cost
-    wide = [float(landmark3d_loss(joints, across, conf, 10.0, lateral_weight=a)) for a in (1.0, 0.5)]
-    assert wide[1] == pytest.approx(0.5 * wide[0], rel=1e-6)
-    depth = [float(landmark3d_loss(joints, along, conf, 0.01, lateral_weight=a)) for a in (1.0, 0.5, 0.0)]
-    assert depth[0] > 0 and depth == pytest.approx([depth[0]] * 3, rel=1e-9)

@@ -158,9 +158,6 @@ class FitConfig:
     method: str = DEFAULT_METHOD
     gm_sigma_px: float = 40.0  # Geman-McClure scale; the authors' code uses 40 px
     gm_sigma_m: float = 0.01  # Geman-McClure scale of the 3D landmark term (metres)
-    # weight in [0, 1] of the 3D landmark residual's component across the camera ray (the
-    # part the 2D keypoints see too); its component along the ray keeps weight 1
-    landmarks3d_lateral: float = 1.0
     # The 2D weights hold for a hand of this many pixels or more: a track whose hand is
     # S < kp2d_reference_px pixels (median keypoint-box diagonal, Evidence.hand_size_px)
     # has its 2D term times (kp2d_reference_px / S)^2, so a given error relative to a small
@@ -216,8 +213,6 @@ class FitConfig:
             raise ValueError(f"gap_anchor_fraction must be > 0 or None, got {self.gap_anchor_fraction}")
         if self.kp2d_reference_px is not None and not self.kp2d_reference_px > 0:
             raise ValueError(f"kp2d_reference_px must be > 0 or None, got {self.kp2d_reference_px}")
-        if not 0.0 <= self.landmarks3d_lateral <= 1.0:
-            raise ValueError(f"landmarks3d_lateral must be in [0, 1], got {self.landmarks3d_lateral}")
         if self.overlap < 0:
             raise ValueError(f"overlap must be >= 0, got {self.overlap}")
         if any("latent" in s.variables for s in self.stages) != get_method(self.method).uses_prior:

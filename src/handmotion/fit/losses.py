@@ -120,33 +120,22 @@ def translation_acceleration_loss(transl: torch.Tensor, rate: float | torch.Tens
 
 
 def landmark3d_loss(
-    joints_cam: torch.Tensor, landmarks3d: torch.Tensor, confidence: torch.Tensor, sigma_m: float,
-    lateral_weight: float = 1.0,
+    joints_cam: torch.Tensor, landmarks3d: torch.Tensor, confidence: torch.Tensor, sigma_m: float
 ) -> torch.Tensor:
-    """L_3D: centroid-relative 3D landmark term, ``sum_j confidence^2 * GM(q_j)`` averaged
-    over frames with evidence, where ``d_j = (J_j - c_J) - (L_j - c_L)``, ``c`` are the
-    confidence-weighted centroids (a detector's world landmarks have an arbitrary origin),
-    and ``q_j = lateral_weight |d_j|^2 + (1 - lateral_weight) (d_j . u)^2`` with ``u`` the
-    unit ray from the camera to the model joints' centroid: at 1 the plain squared
-    distance, below 1 the part of ``d_j`` across the ray (which the 2D keypoints also see)
-    counts for less than the part along it (depth, which only this term sees).
+    """L_3D: centroid-relative 3D landmark term, ``sum_j confidence^2 * GM(|d_j|)`` averaged
+    over frames with evidence, where ``d_j = (J_j - c_J) - (L_j - c_L)`` and ``c`` are the
+    confidence-weighted centroids (a detector's world landmarks have an arbitrary origin).
 
     Args:
         joints_cam: (T, 21, 3) model joints in the camera frame, metres.
         landmarks3d: (T, 21, 3) metric landmarks in camera-aligned axes, metres, any origin.
         confidence: (T, 21) in [0, 1]; 0 means no evidence.
         sigma_m: Geman-McClure scale in metres.
-        lateral_weight: in [0, 1], the weight of ``d_j``'s component across the ray.
 
     Returns the loss in m^2 (saturating at ``sigma_m^2`` per joint).
     """
     w = confidence[..., None]
     total = w.sum(-2, keepdim=True).clamp(min=1e-12)
-    centroid = (w * joints_cam).sum(-2, keepdim=True) / total
-    d = (joints_cam - centroid) - (landmarks3d - (w * landmarks3d).sum(-2, keepdim=True) / total)
-    sq = (d**2).sum(-1)
-    if lateral_weight != 1.0:
-        ray = torch.nn.functional.normalize(centroid.detach(), dim=-1)  # (T, 1, 3)
-        sq = lateral_weight * sq + (1.0 - lateral_weight) * (d * ray).sum(-1) ** 2
-    per_frame = (confidence**2 * geman_mcclure(sq, sigma_m)).sum(-1)
+    d = (joints_cam - (w * joints_cam).sum(-2, keepdim=True) / total) - (landmarks3d - (w * landmarks3d).sum(-2, keepdim=True) / total)
+    per_frame = (confidence**2 * geman_mcclure((d**2).sum(-1), sigma_m)).sum(-1)
     return _masked_mean(per_frame, confidence.amax(-1) > 0)

@@ -221,8 +221,7 @@ class _Problem:
             out["kp2d"] = self.kp2d_scale * losses.keypoint_reprojection_loss(
                 joints, self.keypoints, self.confidence, self.K, self.config.gm_sigma_px)
         if use_landmarks:
-            out["landmarks3d"] = losses.landmark3d_loss(joints, self.landmarks3d, self.confidence, self.config.gm_sigma_m,
-                                                       self.config.landmarks3d_lateral)
+            out["landmarks3d"] = losses.landmark3d_loss(joints, self.landmarks3d, self.confidence, self.config.gm_sigma_m)
         if w.orient:
             out["orient"] = losses.orientation_data_loss(orient, self.orient_init, self.init_present)
         if w.transl:
