@@ -59,7 +59,7 @@ def variants(method: str) -> dict[str, object]:
         out["hmp without the 3D term, prior weight 0"] = replace_stage(base, "stage2", landmarks3d=0.0, prior=0.0)
         out["hmp without the 3D term, Geman-McClure 5 px"] = dataclasses.replace(
             replace_stage(base, "stage2", landmarks3d=0.0), gm_sigma_px=5.0)
-        for w in (3e4, 5e4, 1e5, 1e6):
+        for w in (3e4, 5e4, 1e5, 2e5, 1e6):
             out[f"hmp 3D landmark weight {w:g}"] = replace_stage(base, "stage2", landmarks3d=w)
         for mm in (10, 20, 30, 50):
             out[f"hmp 3D Geman-McClure scale {mm} mm"] = dataclasses.replace(base, gm_sigma_m=mm / 1000)

@@ -42,6 +42,8 @@ def variants() -> dict[str, object]:
     out["shipped default (preset('default'), docs/fitting.md)"] = base
     for w in (0.02, 0.1, 0.2, 0.5):
         out[f"2D weight {w:g} in stage 2"] = replace_stage(base, "stage2", kp2d=w)
+    for w in (5e4, 2e5):
+        out[f"3D weight {w:g} in stage 2"] = replace_stage(base, "stage2", landmarks3d=w)
     out.update(residual_variants(base))
     out.update(handedness_variants(base))
     out.update(kp2d_reference_variants(base))
