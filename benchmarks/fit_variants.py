@@ -79,15 +79,12 @@ KP2D_REFERENCE_PX = (150.0, 250.0, 350.0)  # 250: the default
 def kp2d_reference_variants(base) -> dict:
     """``base`` with its 2D weights in image pixels (the default before), held for hands
     of each of ``KP2D_REFERENCE_PX`` pixels and weighed up for smaller ones, and per hand
-    size both ways (larger hands lighter, ``FitConfig.kp2d_reference_lightens``), and with
-    the 2D robust scale per hand size as well (``FitConfig.gm_sigma_per_hand``)."""
+    size both ways (larger hands lighter, ``FitConfig.kp2d_reference_lightens``)."""
     out = {"2D weight in image pixels (the default before)": dataclasses.replace(base, kp2d_reference_px=None)}
     out.update({f"2D weight up for hands under {s:g} px": dataclasses.replace(base, kp2d_reference_px=s)
                 for s in KP2D_REFERENCE_PX})
     out.update({f"2D weight per hand size, held for a {s:g} px hand": dataclasses.replace(
         base, kp2d_reference_px=s, kp2d_reference_lightens=True) for s in KP2D_REFERENCE_PX})
-    out["2D Geman-McClure scale per hand size too (40 px on a 250 px hand)"] = dataclasses.replace(
-        base, gm_sigma_per_hand=True)
     return out
 
 

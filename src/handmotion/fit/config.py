@@ -168,9 +168,6 @@ class FitConfig:
     # True: hands larger than kp2d_reference_px get their 2D term times (R / S)^2 < 1 as
     # well, so the 2D weight is per hand size for every hand
     kp2d_reference_lightens: bool = False
-    # True: gm_sigma_px holds for a hand of kp2d_reference_px pixels and scales with the
-    # hand (S / kp2d_reference_px), so the 2D term's robust scale is per hand size too
-    gm_sigma_per_hand: bool = False
     overlap: int = 16  # frames shared by neighbouring prior windows (authors' code: 16)
     seed: int = 0
     preset: str = "custom"
@@ -200,13 +197,6 @@ class FitConfig:
             return 1.0
         factor = (self.kp2d_reference_px / hand_size_px) ** 2
         return factor if self.kp2d_reference_lightens else max(1.0, factor)
-
-    def gm_sigma_2d(self, hand_size_px: float) -> float:
-        """The 2D term's Geman-McClure scale (pixels) for a track whose hand is
-        ``hand_size_px`` pixels (``gm_sigma_per_hand``)."""
-        if self.gm_sigma_per_hand and self.kp2d_reference_px is not None:
-            return self.gm_sigma_px * hand_size_px / self.kp2d_reference_px
-        return self.gm_sigma_px
 
     def __post_init__(self) -> None:
         if self.shape_prior_centre not in ("zero", "init"):

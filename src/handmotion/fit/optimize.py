@@ -87,7 +87,6 @@ class _Problem:
         ev = evidence.to(dtype, self.device)
         self.K, self.keypoints, self.confidence = ev.K, ev.keypoints2d_px, ev.confidence
         self.kp2d_scale = config.kp2d_scale(evidence.hand_size_px)  # on the 2D term (FitConfig.kp2d_reference_px)
-        self.gm_sigma_px = config.gm_sigma_2d(evidence.hand_size_px)
         self.landmarks3d = ev.landmarks3d  # (T, 21, 3) metres or None
         self.rate = ev.frame_rate.to(dtype)  # (T-1,) 1/s between consecutive frames
         # (T,) frames with evidence (a confident keypoint); the others are gaps, bridged by
@@ -220,7 +219,7 @@ class _Problem:
             joints = self.joints_cam(orient, pose, transl, betas)
         if w.kp2d:
             out["kp2d"] = self.kp2d_scale * losses.keypoint_reprojection_loss(
-                joints, self.keypoints, self.confidence, self.K, self.gm_sigma_px)
+                joints, self.keypoints, self.confidence, self.K, self.config.gm_sigma_px)
         if use_landmarks:
             out["landmarks3d"] = losses.landmark3d_loss(joints, self.landmarks3d, self.confidence, self.config.gm_sigma_m)
         if w.orient:
