@@ -140,6 +140,15 @@ def lr_schedule_variants(base) -> dict:
     return out
 
 
+#: Stage-2 prior weights the tuning scripts try (3: the default's).
+PRIOR_WEIGHTS = (1.0, 10.0)
+
+
+def prior_weight_variants(base) -> dict:
+    """``base`` with each of ``PRIOR_WEIGHTS`` as stage 2's prior weight."""
+    return {f"stage-2 prior weight {w:g}": replace_stage(base, "stage2", prior=w) for w in PRIOR_WEIGHTS}
+
+
 def pick(variants: dict[str, T], patterns: Sequence[str] | None) -> dict[str, T]:
     """The variants whose name contains one of ``patterns`` (None: all of them)."""
     return {k: v for k, v in variants.items() if patterns is None or any(p in k for p in patterns)}

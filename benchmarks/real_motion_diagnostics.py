@@ -33,7 +33,7 @@ from handmotion.motion.datasets.trajectories import LEAP_VALIDATION_RECORDINGS
 from handmotion.runtime import shared_data_root
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from fit_variants import gap_anchor_variants, gap_root_variants, kp2d_reference_variants, lr_schedule_variants, pick, replace_stage, residual_variants  # noqa: E402
+from fit_variants import gap_anchor_variants, gap_root_variants, kp2d_reference_variants, lr_schedule_variants, pick, prior_weight_variants, replace_stage, residual_variants  # noqa: E402
 
 TUNING = ("grab__right_12", "gun__right_1")
 
@@ -72,6 +72,7 @@ def variants(method: str) -> dict[str, object]:
         out.update({f"hmp {k}": v for k, v in gap_root_variants(base).items()})
         out.update({f"hmp {k}": v for k, v in gap_anchor_variants(base).items()})
         out.update({f"hmp {k}": v for k, v in lr_schedule_variants(base).items()})
+        out.update({f"hmp {k}": v for k, v in prior_weight_variants(base).items()})
     return out
 
 

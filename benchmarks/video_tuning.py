@@ -25,7 +25,7 @@ from handmotion.evaluate.video_protocol import REPORT_CLIPS, TUNE_CLIPS, VideoSe
 from handmotion.fit import preset
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from fit_variants import gap_anchor_variants, gap_root_variants, handedness_variants, kp2d_reference_variants, lr_schedule_variants, pick, replace_schedule, replace_stage, residual_variants  # noqa: E402
+from fit_variants import gap_anchor_variants, gap_root_variants, handedness_variants, kp2d_reference_variants, lr_schedule_variants, pick, prior_weight_variants, replace_schedule, replace_stage, residual_variants  # noqa: E402
 
 
 def variants() -> dict[str, object]:
@@ -50,6 +50,7 @@ def variants() -> dict[str, object]:
     out.update(gap_root_variants(base))
     out.update(gap_anchor_variants(base))
     out.update(lr_schedule_variants(base))
+    out.update(prior_weight_variants(base))
     return out
 
 
