@@ -24,8 +24,10 @@ import sys
 from pathlib import Path
 
 import numpy as np
+import torch
 
 from handmotion.evaluate import real_motion as rm
+from handmotion.geometry import align
 from handmotion.hand import load_hand_model
 from handmotion.motion.datasets.trajectories import LEAP_VALIDATION_RECORDINGS
 from handmotion.runtime import shared_data_root
@@ -42,13 +44,8 @@ JOINTS = slice(1, 21)
 
 
 def similarity_align(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """``a`` (J, 3) aligned to ``b`` (J, 3) by the rotation, scale and translation that
-    minimise the squared distance (Umeyama); returns the aligned ``a``."""
-    ca, cb = a - a.mean(0), b - b.mean(0)
-    u, s, vt = np.linalg.svd(ca.T @ cb)
-    d = np.diag([1.0, 1.0, np.sign(np.linalg.det(u @ vt))])
-    rot = u @ d @ vt
-    return (s * np.diag(d)).sum() / (ca**2).sum() * ca @ rot + b.mean(0)
+    """``a`` (J, 3) moved onto ``b`` (J, 3) by the best similarity (geometry/align.py)."""
+    return align.similarity_align(torch.from_numpy(a), torch.from_numpy(b)).numpy()
 
 
 def error_structure(tracks: list[tuple[np.ndarray, np.ndarray, np.ndarray]]) -> dict[str, float]:
