@@ -149,6 +149,16 @@ def prior_weight_variants(base) -> dict:
     return {f"stage-2 prior weight {w:g}": replace_stage(base, "stage2", prior=w) for w in PRIOR_WEIGHTS}
 
 
+def shared_variants(base) -> dict:
+    """The families every tuning script runs on ``base``: the 2D weight by hand size, the
+    root and the weak frames over gaps, the learning-rate schedule, the stage-2 prior weight."""
+    out: dict = {}
+    for family in (kp2d_reference_variants, gap_root_variants, gap_anchor_variants, lr_schedule_variants,
+                   prior_weight_variants):
+        out.update(family(base))
+    return out
+
+
 def pick(variants: dict[str, T], patterns: Sequence[str] | None) -> dict[str, T]:
     """The variants whose name contains one of ``patterns`` (None: all of them)."""
     return {k: v for k, v in variants.items() if patterns is None or any(p in k for p in patterns)}

@@ -43,44 +43,52 @@ LAGS = (1, 8, 15)
 JOINTS = slice(1, 21)
 
 
-def similarity_align(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """``a`` (J, 3) moved onto ``b`` (J, 3) by the best similarity (geometry/align.py)."""
-    return align.similarity_align(torch.from_numpy(a), torch.from_numpy(b)).numpy()
+def aligned_error(pred: np.ndarray, gt: np.ndarray) -> np.ndarray:
+    """(F,) mean joint distance of ``pred`` (F, J, 3) moved onto ``gt`` (F, J, 3) by each
+    frame's best similarity (geometry/align.py), in the inputs' units."""
+    moved = align.similarity_align(torch.from_numpy(pred), torch.from_numpy(gt)).numpy()
+    return np.linalg.norm(moved - gt, axis=-1).mean(-1)
 
 
 def error_structure(tracks: list[tuple[np.ndarray, np.ndarray, np.ndarray]]) -> dict[str, float]:
     """``tracks``: (landmarks (T, 21, 3), ground truth (T, 21, 3), detected (T,) bool), metres,
     camera axes. Returns the module docstring's numbers in mm (correlations unitless)."""
-    out: dict[str, list[float]] = {k: [] for k in ("centroid", "across", "along", "similarity")}
+    out: dict[str, list[np.ndarray]] = {k: [] for k in ("centroid", "across", "along", "similarity")}
     out.update({f"avg {h}": [] for h in HALF_WINDOWS})
     pairs: dict[int, list[np.ndarray]] = {k: [] for k in LAGS}
     for lm, gt, det in tracks:
         lm, gt = lm[:, JOINTS].astype(np.float64), gt[:, JOINTS].astype(np.float64)
         lc, gc = lm - lm.mean(1, keepdims=True), gt - gt.mean(1, keepdims=True)
-        err = np.full(lm.shape, np.nan)
         frames = np.flatnonzero(det)
-        for t in frames:
-            e = lc[t] - gc[t]
-            err[t] = e
-            ray = gt[t].mean(0) / np.linalg.norm(gt[t].mean(0))
-            depth = e @ ray
-            out["centroid"].append(np.linalg.norm(e, axis=-1).mean())
-            out["along"].append(np.abs(depth).mean())
-            out["across"].append(np.linalg.norm(e - depth[:, None] * ray, axis=-1).mean())
-            out["similarity"].append(np.linalg.norm(similarity_align(lm[t], gt[t]) - gt[t], axis=-1).mean())
-            for h in HALF_WINDOWS:
-                near = frames[np.abs(frames - t) <= h]
-                avg = similarity_align(lc[near].mean(0), gt[t])
-                out[f"avg {h}"].append(np.linalg.norm(avg - gt[t], axis=-1).mean())
+        e = lc[frames] - gc[frames]  # (F, J, 3)
+        ray = gt[frames].mean(1, keepdims=True)
+        ray = ray / np.linalg.norm(ray, axis=-1, keepdims=True)  # (F, 1, 3)
+        depth = (e * ray).sum(-1)  # (F, J)
+        out["centroid"].append(np.linalg.norm(e, axis=-1).mean(-1))
+        out["along"].append(np.abs(depth).mean(-1))
+        out["across"].append(np.linalg.norm(e - depth[..., None] * ray, axis=-1).mean(-1))
+        out["similarity"].append(aligned_error(lm[frames], gt[frames]))
+        for h in HALF_WINDOWS:
+            near = np.abs(frames[:, None] - frames[None, :]) <= h  # (F, F) detected frames within h
+            avg = (near[..., None, None] * lc[frames][None]).sum(1) / near.sum(1)[:, None, None]
+            out[f"avg {h}"].append(aligned_error(avg, gt[frames]))
+        err = np.full(lm.shape, np.nan)
+        err[frames] = e
         for k in LAGS:
             a, b = err[:-k].reshape(-1), err[k:].reshape(-1)
             keep = ~np.isnan(a) & ~np.isnan(b)
             pairs[k].append(np.stack([a[keep], b[keep]]))
-    res = {k: 1000.0 * float(np.mean(v)) for k, v in out.items()}
+    res = {k: 1000.0 * float(np.concatenate(v).mean()) for k, v in out.items()}
     for k in LAGS:
         ab = np.concatenate(pairs[k], axis=1)
         res[f"lag {k}"] = float(np.corrcoef(ab[0], ab[1])[0, 1])
     return res
+
+
+def track(obs, gt) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """``error_structure``'s input for one track: its Observations' landmarks (T, 21, 3),
+    the ground truth ``gt`` (T, 21, 3) and the detected frames (T,)."""
+    return np.asarray(obs.landmarks3d), np.asarray(gt), np.asarray(obs.confidence).max(-1) > 0
 
 
 def main() -> None:
@@ -88,11 +96,9 @@ def main() -> None:
     names = sorted(p.stem for p in folder.glob("*.npz") if p.stem not in LEAP_VALIDATION_RECORDINGS)
     model = load_hand_model("openhand", side="right")
     recs = [r for r in detect_split(folder, names, DEFAULT_CACHE, model) if r["obs"].side == "right"]
-    mediapipe = [(np.asarray(r["obs"].landmarks3d), np.asarray(r["gt"]), np.asarray(r["obs"].confidence).max(-1) > 0)
-                 for r in recs]
+    mediapipe = [track(r["obs"], r["gt"]) for r in recs]
     seqs = rm.real_sequences(folder, names, sim=rm.DetectorSim(), max_seconds=4.0)
-    simulated = [(np.asarray(s.observations.landmarks3d), s.gt_joints.numpy(), np.asarray(s.observations.confidence).max(-1) > 0)
-                 for s in seqs]
+    simulated = [track(s.observations, s.gt_joints) for s in seqs]
     rows = {f"MediaPipe, rendered tuning split ({len(recs)} tracks fitted as right hands)": error_structure(mediapipe),
             f"DetectorSim, real-motion training split ({len(seqs)} recordings, first 4 s)": error_structure(simulated)}
     head = (["centroid-aligned", "across the ray", "along the ray", "similarity-aligned"]

@@ -33,7 +33,7 @@ from handmotion.motion.datasets.trajectories import LEAP_VALIDATION_RECORDINGS
 from handmotion.runtime import shared_data_root
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from fit_variants import gap_anchor_variants, gap_root_variants, kp2d_reference_variants, lr_schedule_variants, pick, prior_weight_variants, replace_stage, residual_variants  # noqa: E402
+from fit_variants import pick, replace_stage, residual_variants, shared_variants  # noqa: E402
 
 TUNING = ("grab__right_12", "gun__right_1")
 
@@ -68,11 +68,7 @@ def variants(method: str) -> dict[str, object]:
         out["hmp with pose smoothness 1 (as the no-prior row)"] = replace_stage(base, "stage2", pose_smooth=1.0)
         for w in (0.02, 0.2, 0.5):
             out[f"hmp 2D weight {w:g} in stage 2"] = replace_stage(base, "stage2", kp2d=w)
-        out.update({f"hmp {k}": v for k, v in kp2d_reference_variants(base).items()})
-        out.update({f"hmp {k}": v for k, v in gap_root_variants(base).items()})
-        out.update({f"hmp {k}": v for k, v in gap_anchor_variants(base).items()})
-        out.update({f"hmp {k}": v for k, v in lr_schedule_variants(base).items()})
-        out.update({f"hmp {k}": v for k, v in prior_weight_variants(base).items()})
+        out.update({f"hmp {k}": v for k, v in shared_variants(base).items()})
     return out
 
 

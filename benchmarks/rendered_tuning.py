@@ -40,7 +40,7 @@ from handmotion.rendered import FULL, evaluate_recording, fitted_joints
 from handmotion.runtime import shared_data_root
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from fit_variants import gap_anchor_variants, gap_root_variants, handedness_variants, kp2d_reference_variants, lr_schedule_variants, pick, prior_weight_variants, replace_stage, residual_variants  # noqa: E402
+from fit_variants import handedness_variants, pick, replace_stage, residual_variants, shared_variants  # noqa: E402
 
 #: Where the detections are cached by default: one folder per tracker (its detections differ).
 DEFAULT_CACHE = Path("out/cache/rendered_tuning") / TRACKER_ID
@@ -59,11 +59,7 @@ def variants() -> dict[str, object]:
     out["3D weight 1e5, 2D weight 0.2"] = replace_stage(base, "stage2", landmarks3d=1e5, kp2d=0.2)
     out.update(residual_variants(base))
     out.update(handedness_variants(base))
-    out.update(kp2d_reference_variants(base))
-    out.update(gap_root_variants(base))
-    out.update(gap_anchor_variants(base))
-    out.update(lr_schedule_variants(base))
-    out.update(prior_weight_variants(base))
+    out.update(shared_variants(base))
     return out
 
 

@@ -25,11 +25,11 @@ from handmotion.evaluate.video_protocol import REPORT_CLIPS, TUNE_CLIPS, VideoSe
 from handmotion.fit import preset
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from fit_variants import gap_anchor_variants, gap_root_variants, handedness_variants, kp2d_reference_variants, lr_schedule_variants, pick, prior_weight_variants, replace_schedule, replace_stage, residual_variants  # noqa: E402
+from fit_variants import handedness_variants, pick, replace_schedule, replace_stage, residual_variants, shared_variants  # noqa: E402
 
 
 def variants() -> dict[str, object]:
-    base = preset("default")  # translation acceleration 0.1, learning rate halved every 50 iterations, pose residual
+    base = preset("default")
     out = {"translation acceleration 0 (velocity term only, the paper's)": replace_stage(base, None, transl_accel=0.0)}
     for w in (0.3, 1.0, 3.0, 10.0):  # the shipped 0.1 is the base
         out[f"translation acceleration {w:g}"] = replace_stage(base, None, transl_accel=w)
@@ -46,11 +46,7 @@ def variants() -> dict[str, object]:
         out[f"3D weight {w:g} in stage 2"] = replace_stage(base, "stage2", landmarks3d=w)
     out.update(residual_variants(base))
     out.update(handedness_variants(base))
-    out.update(kp2d_reference_variants(base))
-    out.update(gap_root_variants(base))
-    out.update(gap_anchor_variants(base))
-    out.update(lr_schedule_variants(base))
-    out.update(prior_weight_variants(base))
+    out.update(shared_variants(base))
     return out
 
 

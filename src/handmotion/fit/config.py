@@ -158,15 +158,14 @@ class FitConfig:
     method: str = DEFAULT_METHOD
     gm_sigma_px: float = 40.0  # Geman-McClure scale; the authors' code uses 40 px
     gm_sigma_m: float = 0.01  # Geman-McClure scale of the 3D landmark term (metres)
-    # The 2D weights hold for a hand of this many pixels or more: a track whose hand is
-    # S < kp2d_reference_px pixels (median keypoint-box diagonal, Evidence.hand_size_px)
-    # has its 2D term times (kp2d_reference_px / S)^2, so a given error relative to a small
-    # hand weighs what it weighs on a hand of the reference size; larger hands keep the
-    # weights in image pixels unless kp2d_reference_lightens (gm_sigma_px stays in image
-    # pixels); None: image pixels for every hand (the paper).
+    # The 2D weights hold for a hand of this many pixels: a track whose hand is S pixels
+    # (median keypoint-box diagonal, Evidence.hand_size_px) has its 2D term times
+    # (kp2d_reference_px / S)^2, so a given error relative to the hand weighs what it weighs
+    # on a hand of the reference size (kp2d_scale; gm_sigma_px stays in image pixels);
+    # None: image pixels for every hand (the paper).
     kp2d_reference_px: float | None = None
-    # True: hands larger than kp2d_reference_px get their 2D term times (R / S)^2 < 1 as
-    # well, so the 2D weight is per hand size for every hand
+    # False: only smaller hands are weighed up (the factor is at least 1) and larger ones
+    # keep the weights in image pixels; True: larger hands are weighed down as well
     kp2d_reference_lightens: bool = False
     overlap: int = 16  # frames shared by neighbouring prior windows (authors' code: 16)
     seed: int = 0
