@@ -149,12 +149,26 @@ def prior_weight_variants(base) -> dict:
     return {f"stage-2 prior weight {w:g}": replace_stage(base, "stage2", prior=w) for w in PRIOR_WEIGHTS}
 
 
+#: ``FitConfig.init_shape_sd_m`` values the tuning scripts try (metres).
+INIT_SHAPE_SD_M = (0.0055, 0.01)
+
+
+def init_shape_variants(base) -> dict:
+    """``base`` with the initial IK's own shape fit (None) and with the shape from noise-
+    corrected bone lengths under a prior of each of ``INIT_SHAPE_SD_M``."""
+    out = {"initial shape: the IK's own fit": dataclasses.replace(base, init_shape_sd_m=None)}
+    out.update({f"initial shape from debiased bone lengths, {1000 * s:g} mm": dataclasses.replace(
+        base, init_shape_sd_m=s) for s in INIT_SHAPE_SD_M})
+    return out
+
+
 def shared_variants(base) -> dict:
     """The families every tuning script runs on ``base``: the 2D weight by hand size, the
-    root and the weak frames over gaps, the learning-rate schedule, the stage-2 prior weight."""
+    root and the weak frames over gaps, the learning-rate schedule, the stage-2 prior
+    weight, the initial shape."""
     out: dict = {}
     for family in (kp2d_reference_variants, gap_root_variants, gap_anchor_variants, lr_schedule_variants,
-                   prior_weight_variants):
+                   prior_weight_variants, init_shape_variants):
         out.update(family(base))
     return out
 

@@ -456,3 +456,26 @@ def test_solved_gap_root_is_the_minimiser_of_its_smoothness(sim, model):
                               heavy, atol=1e-4)
     assert preset("default").solve_gap_root and preset("fast").solve_gap_root and not preset("paper").solve_gap_root
     assert preset("default").gap_transl_accel == preset("fast").gap_transl_accel == 3.0
+
+
+def test_initial_shape_from_noisy_landmarks(sim, model):
+    """``FitConfig.init_shape_sd_m``: on landmarks with 8 mm of noise the initial shape
+    from noise-corrected bone lengths has bone lengths closer to the true hand's than the
+    IK's own shape fit, and ``fit`` initialises with it."""
+    g = np.random.default_rng(0)
+    joints = sim.joints_cam.numpy()
+    landmarks = joints - joints.mean(1, keepdims=True) + g.normal(scale=0.008, size=joints.shape)
+    obs = dataclasses.replace(sim.observations, landmarks3d=landmarks, init_global_orient=None, init_hand_pose=None,
+                              init_transl=None, init_betas=None, init_present=None)
+
+    def bone_error(betas):
+        rest = lambda b: model.joints_only(torch.zeros(3), torch.zeros(15, 3), b.float())  # noqa: E731
+        true, fitted = rest(sim.motion_cam.betas), rest(betas)
+        bones = [(j, parent) for j, parent in enumerate((0, 0, 1, 2, 3, 0, 5, 6, 7, 0, 9, 10, 11, 0, 13, 14, 15, 0, 17, 18, 19)) if j]
+        return float(np.mean([abs((true[j] - true[p]).norm() - (fitted[j] - fitted[p]).norm()) for j, p in bones]))
+
+    own = initialize(obs, model).motion.betas
+    corrected = initialize(obs, model, shape_sd_m=0.0055).motion.betas
+    assert bone_error(corrected) < 0.75 * bone_error(own)  # 1.1 mm against 1.8
+    res = fit(obs, config=dataclasses.replace(quick("stage1", (2, 0)), init_shape_sd_m=0.0055), model=model)
+    torch.testing.assert_close(res.init.motion.betas, corrected)

@@ -17,6 +17,7 @@ from handmotion.fit.init import ik_from_landmarks
 from handmotion.geometry.camera import translation_from_keypoints2d
 from handmotion.motion.ik import IKConfig, fit_ik
 from handmotion.motion.ik_kinematics import right_jacobian_so3
+from handmotion.motion.ik_shape import observed_distances
 
 F64 = torch.float64
 FINGER_BONES = [(OPENPOSE_JOINT_NAMES.index(a), OPENPOSE_JOINT_NAMES.index(b)) for a, b in [
@@ -124,6 +125,33 @@ def test_betas_recovery_matches_bone_lengths(model):
     fixed = fit_ik(joints, model, betas=p["betas"])
     assert torch.equal(fixed.motion.betas, p["betas"])
     assert float(fixed.residual_m.mean()) < 1e-4
+
+
+def test_noise_corrected_bone_lengths(model):
+    """Isotropic joint noise lengthens the mean observed distance by about 2 s^2 / d; the
+    noise-corrected distance (motion/ik_shape.py) removes that, and the shape fitted
+    to it (bone lengths only, ``betas_rounds=0``) is closer to the true one."""
+    d, s = 0.03, 0.008  # a 30 mm bone, 8 mm noise per axis on each end
+    g = torch.Generator().manual_seed(0)
+    ends = torch.tensor([0.0, 0.0, 0.0], dtype=F64), torch.tensor([d, 0.0, 0.0], dtype=F64)
+    n = 20000
+    dist = ((ends[1] + s * torch.randn(n, 3, generator=g, dtype=F64))
+            - (ends[0] + s * torch.randn(n, 3, generator=g, dtype=F64))).norm(dim=-1)[:, None]
+    w = torch.ones_like(dist)
+    plain = float(observed_distances(dist, w, debias_noise=False))
+    fixed = float(observed_distances(dist, w, debias_noise=True))
+    assert plain - d > 0.8 * 2 * s**2 / d  # the mean is lengthened (about 4 mm here)
+    assert abs(fixed - d) < 0.25 * (plain - d)
+
+    p = random_params(model, 200, seed=5)
+    joints = posed_joints(model, p)
+    noisy = joints + 0.008 * torch.randn(joints.shape, generator=g, dtype=F64)
+    rest = lambda betas: bone_lengths(model.joints_only(torch.zeros(3, dtype=F64), torch.zeros(15, 3, dtype=F64), betas))  # noqa: E731
+    errors = {}
+    for debias in (False, True):
+        config = IKConfig(betas_prior_weight=1e-9, betas_rounds=0, betas_length_debias=debias)
+        errors[debias] = float((rest(fit_ik(noisy, model, config=config).motion.betas) - rest(p["betas"])).abs().mean())
+    assert errors[True] < 0.5 * errors[False]
 
 
 def test_masked_joints_are_ignored(model):

@@ -171,6 +171,10 @@ class FitConfig:
     seed: int = 0
     preset: str = "custom"
     shape_prior_centre: str = "zero"  # "zero" (the paper: |betas|^2) or "init" (|betas - initial betas|^2)
+    # the initial shape from a detector's landmarks (fit/init.py, landmark_ik_config): bone
+    # lengths corrected for the landmarks' noise under a shape prior for distances known to
+    # about this many metres; None: the IK's own shape fit (mean lengths, then the positions)
+    init_shape_sd_m: float | None = None
     gap_pose: str = "fitted"  # the local pose returned on frames without evidence: GAP_POSES
     # with gap_pose "slerp": frames whose summed keypoint confidence is below this fraction
     # of the track's median (over frames with evidence) do not anchor the SLERP, they are
@@ -212,6 +216,8 @@ class FitConfig:
             raise ValueError(f"gap_anchor_fraction must be > 0 or None, got {self.gap_anchor_fraction}")
         if self.kp2d_reference_px is not None and not self.kp2d_reference_px > 0:
             raise ValueError(f"kp2d_reference_px must be > 0 or None, got {self.kp2d_reference_px}")
+        if self.init_shape_sd_m is not None and not self.init_shape_sd_m > 0:
+            raise ValueError(f"init_shape_sd_m must be > 0 or None, got {self.init_shape_sd_m}")
         if self.overlap < 0:
             raise ValueError(f"overlap must be >= 0, got {self.overlap}")
         if any("latent" in s.variables for s in self.stages) != get_method(self.method).uses_prior:

@@ -165,15 +165,30 @@ def _joints_without_translation(motion: HandMotion, model: Any) -> torch.Tensor:
     return motion.replace(transl=torch.zeros_like(motion.transl)).joints(side_model)
 
 
-def _from_landmarks(ev: Evidence, model) -> tuple[dict[str, torch.Tensor], torch.Tensor]:
-    motion = ik_from_landmarks(ev.landmarks3d, ev.keypoints2d_px, ev.K, ev.confidence, model, ev.present, fps=ev.fps)
+def landmark_ik_config(shape_sd_m: float | None) -> IKConfig:
+    """The IK settings of the initialisation from a detector's landmarks: the IK's defaults
+    (None), or with ``shape_sd_m`` (metres) the shape estimated from bone lengths corrected
+    for the landmarks' noise (``IKConfig.betas_length_debias``), under a shape prior that
+    takes a landmark distance to be known to about ``shape_sd_m`` (prior weight
+    ``shape_sd_m^2`` per unit^2 of betas, motion/ik_shape.py), and no least-squares round
+    on the joint positions (which fits the landmarks' noise into the shape)."""
+    if shape_sd_m is None:
+        return IKConfig()
+    return IKConfig(betas_prior_weight=shape_sd_m**2, betas_rounds=0, betas_length_debias=True)
+
+
+def _from_landmarks(ev: Evidence, model, shape_sd_m: float | None) -> tuple[dict[str, torch.Tensor], torch.Tensor]:
+    motion = ik_from_landmarks(ev.landmarks3d, ev.keypoints2d_px, ev.K, ev.confidence, model, ev.present, fps=ev.fps,
+                               config=landmark_ik_config(shape_sd_m))
     return {k: getattr(motion, k).detach() for k in ("global_orient", "hand_pose", "transl", "betas")}, motion.valid
 
 
-def initialize(evidence: Evidence | Observations, model, fill_gaps: bool = True) -> Initialization:
+def initialize(evidence: Evidence | Observations, model, fill_gaps: bool = True,
+               shape_sd_m: float | None = None) -> Initialization:
     """Initial right-hand motion for a track's evidence (already mirrored to a right
     hand, see fit/api.py; Observations are converted with ``Evidence.from_observations``)
-    with the right-hand ``model``.
+    with the right-hand ``model``; ``shape_sd_m``: the shape estimate from landmarks
+    (``landmark_ik_config``; ``FitConfig.init_shape_sd_m``).
 
     With ``fill_gaps`` frames without an estimate are filled (SLERP / linear, by time
     stamp); without it they hold zeros and ``motion.valid`` is False there (the
@@ -184,7 +199,7 @@ def initialize(evidence: Evidence | Observations, model, fill_gaps: bool = True)
     if ev.init_present is not None:
         arrays, present, source = *_from_external(ev), "external"
     elif ev.landmarks3d is not None:
-        arrays, present, source = *_from_landmarks(ev, model), "landmarks3d"
+        arrays, present, source = *_from_landmarks(ev, model, shape_sd_m), "landmarks3d"
     else:
         arrays, present, source = *_from_keypoints2d(ev, model), "keypoints2d"
     valid = present & ev.present if source != "external" else present

@@ -80,6 +80,9 @@ class IKConfig:
     twist_weight: float = 1e-6  # per rad^2 of twist about the bone (unobservable for distal joints)
     betas_prior_weight: float = 1e-6  # per unit^2 of betas (standard normal shape prior)
     betas_length_iterations: int = 10  # Gauss-Newton iterations of the bone-length betas fit
+    # the bone-length fit matches distances corrected for the joints' noise (motion/ik_shape.py);
+    # False: their mean over frames, which noise lengthens
+    betas_length_debias: bool = False
     chunk_size: int = 2048  # frames per batched solve (memory: ~60 kB per frame)
     min_observed_joints: int = 4  # frames with fewer weighted joints are filled from neighbours, valid=False
 
@@ -346,7 +349,8 @@ def _fit_right(
         )
     free_betas = betas is None
     if free_betas:
-        betas = betas_from_lengths(kin, target[valid], w[valid], config.betas_prior_weight, config.betas_length_iterations)
+        betas = betas_from_lengths(kin, target[valid], w[valid], config.betas_prior_weight, config.betas_length_iterations,
+                                   config.betas_length_debias)
     else:
         betas = torch.as_tensor(betas).to(joints)
         check_shape(betas, (kin.num_betas,), "betas")
