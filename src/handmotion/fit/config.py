@@ -363,6 +363,15 @@ DEFAULT_KP2D_REFERENCE_PX = 250.0
 #: the rendered and video tuning splits tie; docs/benchmarks.md, "The 2D weight per hand
 #: size for large hands too").
 DEFAULT_KP2D_REFERENCE_LIGHTENS = True
+#: ``FitConfig.init_shape_sd_m`` of ``default`` and ``fast`` (metres): the initial shape
+#: from the landmarks' bone lengths corrected for their noise, under a prior for distances
+#: known to about 10 mm (IK prior weight 1e-4). The IK's own shape fit lengthens the bones
+#: by the landmarks' noise and fits that noise in its positions round: on the real-motion
+#: training split the recorded joints' IK at its initial betas is 5.49 mm PA-MPJPE, at
+#: these 3.71 (3.09 at the clean joints' own, 3.91 at the mean hand; benchmarks/init_shape.py).
+#: Chosen on the three tuning splits against the IK's own fit and 5.5 mm
+#: (docs/benchmarks.md, "The initial shape from noisy landmarks").
+DEFAULT_INIT_SHAPE_SD_M = 0.01
 #: ``FitConfig.gap_transl_accel`` of ``default`` and ``fast`` (issue 12; not in the paper):
 #: the translation acceleration weight of the root's solve over frames without evidence,
 #: 30x the stages' ``DEFAULT_TRANSL_ACCEL_WEIGHT``. A heavier weight carries a hand through
@@ -401,6 +410,7 @@ def preset(name: str = "default", method: str = DEFAULT_METHOD, seed: int = 0,
                      handedness_ramp=None if name == "paper" else DEFAULT_HANDEDNESS_RAMP,
                      kp2d_reference_px=None if name == "paper" else DEFAULT_KP2D_REFERENCE_PX,
                      kp2d_reference_lightens=name != "paper" and DEFAULT_KP2D_REFERENCE_LIGHTENS,
+                     init_shape_sd_m=None if name == "paper" else DEFAULT_INIT_SHAPE_SD_M,
                      solve_gap_root=name != "paper", gap_transl_accel=None if name == "paper" else DEFAULT_GAP_TRANSL_ACCEL,
                      gap_anchor_fraction=None if name == "paper" else DEFAULT_GAP_ANCHOR_FRACTION)
 
