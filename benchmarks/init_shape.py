@@ -24,8 +24,7 @@ from handmotion.evaluate import real_motion as rm
 from handmotion.evaluate.rows import pooled_joint_metrics
 from handmotion.fit.init import initialize
 from handmotion.hand import load_hand_model
-from handmotion.motion.datasets.trajectories import LEAP_VALIDATION_RECORDINGS
-from handmotion.motion.ik import fit_ik
+from handmotion.motion.datasets.trajectories import leap_training_recordings
 from handmotion.runtime import shared_data_root
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
@@ -38,16 +37,12 @@ INIT_SHAPES = {"the IK's own shape fit (None)": None,
 
 def main() -> None:
     folder = shared_data_root() / "real_motion" / "leap"
-    names = sorted(p.stem for p in folder.glob("*.npz") if p.stem not in LEAP_VALIDATION_RECORDINGS)
+    names = leap_training_recordings(folder)
     model = load_hand_model("openhand", side="right")
     seqs = rm.real_sequences(folder, names, sim=rm.DetectorSim(), max_seconds=4.0)
 
     def floor(betas: list[torch.Tensor | None]) -> float:
-        preds = []
-        for s, b in zip(seqs, betas):
-            res = fit_ik(s.gt_joints, model, joint_weights=s.joint_mask.to(torch.float64), betas=b, fps=rm.CAMERA_FPS)
-            with torch.no_grad():
-                preds.append(res.motion.joints(model).to(torch.float64))
+        preds = [rm.ik_floor(s, model, b) for s, b in zip(seqs, betas)]
         frames = [torch.ones(s.gt_joints.shape[0], dtype=torch.bool) for s in seqs]
         return pooled_joint_metrics(preds, [s.gt_joints for s in seqs], frames,
                                     joint_masks=[s.joint_mask for s in seqs], root=rm.ROOT)["PA-MPJPE"]

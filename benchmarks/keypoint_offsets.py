@@ -40,7 +40,7 @@ from handmotion.hand import load_hand_model
 from handmotion.hand.joints import MANO_JOINT_NAMES, MANO_PARENTS, OPENPOSE_JOINT_NAMES
 from handmotion.hand.layer import HandModel
 from handmotion.hand.lbs import forward_kinematics
-from handmotion.motion.datasets.trajectories import LEAP_VALIDATION_RECORDINGS
+from handmotion.motion.datasets.trajectories import LEAP_VALIDATION_RECORDINGS, leap_training_recordings
 from handmotion.motion.ik import fit_ik
 from handmotion.prior import load_prior
 from handmotion.rendered import fitted_joints
@@ -164,7 +164,7 @@ def main() -> None:
     model, config = load_hand_model("openhand", side="right"), preset("default")
     folder = shared_data_root() / "real_motion" / "leap"
     if args.only != "mediapipe":
-        names = sorted(p.stem for p in folder.glob("*.npz") if p.stem not in LEAP_VALIDATION_RECORDINGS)
+        names = leap_training_recordings(folder)
         halves = (names[0::2], names[1::2])
         print("Leap, training split halves", halves, "\n")
         print("| calibrated on -> scored on | keypoints | IK floor (mm) | stage 2 PA-MPJPE (mm) | in gaps (mm) |\n"

@@ -29,7 +29,7 @@ import torch
 from handmotion.evaluate import real_motion as rm
 from handmotion.geometry import align
 from handmotion.hand import load_hand_model
-from handmotion.motion.datasets.trajectories import LEAP_VALIDATION_RECORDINGS
+from handmotion.motion.datasets.trajectories import leap_training_recordings
 from handmotion.runtime import shared_data_root
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
@@ -93,7 +93,7 @@ def track(obs, gt) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
 
 def main() -> None:
     folder = shared_data_root() / "real_motion" / "leap"
-    names = sorted(p.stem for p in folder.glob("*.npz") if p.stem not in LEAP_VALIDATION_RECORDINGS)
+    names = leap_training_recordings(folder)
     model = load_hand_model("openhand", side="right")
     recs = [r for r in detect_split(folder, names, DEFAULT_CACHE, model) if r["obs"].side == "right"]
     mediapipe = [track(r["obs"], r["gt"]) for r in recs]

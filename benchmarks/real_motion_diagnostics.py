@@ -29,7 +29,7 @@ from handmotion.evaluate import real_motion as rm
 from handmotion.fit import fit
 from handmotion.fit.config import preset
 from handmotion.hand import load_hand_model
-from handmotion.motion.datasets.trajectories import LEAP_VALIDATION_RECORDINGS
+from handmotion.motion.datasets.trajectories import LEAP_VALIDATION_RECORDINGS, leap_training_recordings
 from handmotion.runtime import shared_data_root
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
@@ -85,7 +85,7 @@ def main() -> None:
     args = ap.parse_args()
     if args.training_split:
         folder = shared_data_root() / "real_motion" / "leap"
-        args.names = sorted(p.stem for p in folder.glob("*.npz") if p.stem not in LEAP_VALIDATION_RECORDINGS)
+        args.names = leap_training_recordings(folder)
     if set(args.names) & set(LEAP_VALIDATION_RECORDINGS):
         raise SystemExit("tune on the training split only (not LEAP_VALIDATION_RECORDINGS)")
     model = load_hand_model("openhand", side="right")

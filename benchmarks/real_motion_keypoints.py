@@ -18,13 +18,13 @@ from handmotion.geometry.rotations import axis_angle_to_rotmat
 from handmotion.evaluate.real_motion import FINGER_CHAINS, load_recording
 from handmotion.hand import load_hand_model
 from handmotion.hand.joints import OPENPOSE_JOINT_NAMES
-from handmotion.motion.datasets.trajectories import LEAP_VALIDATION_RECORDINGS
+from handmotion.motion.datasets.trajectories import leap_training_recordings
 from handmotion.motion.ik import fit_ik
 
 
 def main() -> None:
     folder = shared_data_root() / "real_motion" / "leap"
-    names = sorted(p.stem for p in folder.glob("*.npz") if p.stem not in LEAP_VALIDATION_RECORDINGS)
+    names = leap_training_recordings(folder)
     model = load_hand_model("openhand", side="right")
     parent = {}
     for chain in FINGER_CHAINS.values():

@@ -33,7 +33,7 @@ from handmotion.constants import EVAL_SEED_BASE
 from handmotion.evaluate.rows import pooled_joint_metrics
 from handmotion.fit import fit, preset
 from handmotion.hand import load_hand_model
-from handmotion.motion.datasets.trajectories import LEAP_VALIDATION_RECORDINGS
+from handmotion.motion.datasets.trajectories import leap_training_recordings
 from handmotion.observe.hand_tracker import TRACKER_ID
 from handmotion.prior import load_prior
 from handmotion.rendered import FULL, evaluate_recording, fitted_joints
@@ -112,7 +112,7 @@ def main() -> None:
     ap.add_argument("--variants", nargs="*", default=None, help="run only the variants whose name contains one of these")
     args = ap.parse_args()
     folder = shared_data_root() / "real_motion" / "leap"
-    names = sorted(p.stem for p in folder.glob("*.npz") if p.stem not in LEAP_VALIDATION_RECORDINGS)
+    names = leap_training_recordings(folder)
     model = load_hand_model("openhand", side="right")
     prior = load_prior("default")
     recs = detect_split(folder, names, args.cache, model)

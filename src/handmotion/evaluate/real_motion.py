@@ -262,11 +262,12 @@ def interpolate_landmarks(obs: Observations) -> torch.Tensor:
     return torch.from_numpy(flat.reshape(lm.shape))
 
 
-def ik_floor(seq: RealSequence, model) -> torch.Tensor:
-    """(T, 21, 3) the clean recorded joints through IK (what the hand model can represent)."""
+def ik_floor(seq: RealSequence, model, betas: torch.Tensor | None = None) -> torch.Tensor:
+    """(T, 21, 3) the clean recorded joints through IK (what the hand model can represent),
+    metres; ``betas`` (K,) holds the shape fixed (None: fitted to the joints)."""
     from handmotion.motion.ik import fit_ik
 
-    result = fit_ik(seq.gt_joints, model, joint_weights=seq.joint_mask.to(torch.float64), fps=CAMERA_FPS)
+    result = fit_ik(seq.gt_joints, model, joint_weights=seq.joint_mask.to(torch.float64), betas=betas, fps=CAMERA_FPS)
     with torch.no_grad():
         return result.motion.joints(model).to(torch.float64)
 

@@ -64,6 +64,12 @@ LEAP_VALIDATION_RECORDINGS: tuple[str, ...] = (
 )
 
 
+def leap_training_recordings(folder: str | Path) -> list[str]:
+    """Sorted names of the recordings ``folder/<name>.npz`` outside
+    ``LEAP_VALIDATION_RECORDINGS`` (the tuning splits: the shipped prior trained on them)."""
+    return sorted(p.stem for p in Path(folder).glob("*.npz") if p.stem not in LEAP_VALIDATION_RECORDINGS)
+
+
 @dataclasses.dataclass(frozen=True)
 class JointTrajectory:
     """One recorded hand track.
