@@ -162,13 +162,26 @@ def init_shape_variants(base) -> dict:
     return out
 
 
+#: ``FitConfig.init_ik_sweeps`` values the tuning scripts try.
+INIT_IK_SWEEPS = (3, 6, 12)
+
+
+def init_ik_variants(base) -> dict:
+    """``base`` with the initial IK's own warm starts (None) and with each of
+    ``INIT_IK_SWEEPS`` sweeps restarting every frame from its neighbours either side."""
+    out = {"initial IK: its own warm starts": dataclasses.replace(base, init_ik_sweeps=None)}
+    out.update({f"initial IK: {n} sweeps from the neighbours": dataclasses.replace(base, init_ik_sweeps=n)
+                for n in INIT_IK_SWEEPS})
+    return out
+
+
 def shared_variants(base) -> dict:
     """The families every tuning script runs on ``base``: the 2D weight by hand size, the
     root and the weak frames over gaps, the learning-rate schedule, the stage-2 prior
-    weight, the initial shape."""
+    weight, the initial shape, the initial IK's warm sweeps."""
     out: dict = {}
     for family in (kp2d_reference_variants, gap_root_variants, gap_anchor_variants, lr_schedule_variants,
-                   prior_weight_variants, init_shape_variants):
+                   prior_weight_variants, init_shape_variants, init_ik_variants):
         out.update(family(base))
     return out
 

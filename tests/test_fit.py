@@ -481,3 +481,29 @@ def test_initial_shape_from_noisy_landmarks(sim, model):
     assert bone_error(corrected) < 0.75 * bone_error(own)  # 1.1 mm against 1.8
     res = fit(obs, config=dataclasses.replace(quick("stage1", (2, 0)), init_shape_sd_m=0.0055), model=model)
     torch.testing.assert_close(res.init.motion.betas, corrected)
+
+
+def test_initial_ik_restarts_from_neighbours(sim, model):
+    """``FitConfig.init_ik_sweeps``: on landmarks with the palm joints of some frames
+    missing, the initial IK restarted from the neighbours either side is closer to the
+    true joints than its own warm starts, and ``fit`` initialises with it."""
+    g = np.random.default_rng(1)
+    joints = sim.joints_cam.numpy()
+    landmarks = joints - joints.mean(1, keepdims=True) + g.normal(scale=0.003, size=joints.shape)
+    confidence = np.array(sim.observations.confidence)
+    confidence[::4, [0, 5, 17]] = 0.0  # wrist, index and pinky MCPs missing on every 4th frame
+    obs = dataclasses.replace(sim.observations, landmarks3d=landmarks, confidence=confidence, init_global_orient=None,
+                              init_hand_pose=None, init_transl=None, init_betas=None, init_present=None)
+
+    def error_mm(init):  # hand-centred joints against the truth, frames with an estimate
+        fitted = init.motion.joints(model).detach().numpy()
+        centred = lambda x: x - x.mean(1, keepdims=True)  # noqa: E731
+        return 1000 * np.linalg.norm(centred(fitted) - centred(joints), axis=-1).mean(-1)[init.present.numpy()]
+
+    own, swept = initialize(obs, model), initialize(obs, model, ik_sweeps=6)
+    assert error_mm(swept).mean() < 0.9 * error_mm(own).mean()  # 5.1 mm against 6.0
+    assert error_mm(swept).max() < 0.5 * error_mm(own).max()  # the worst frame: 10.1 mm against 26.7
+    res = fit(obs, config=dataclasses.replace(quick("stage1", (2, 0)), init_ik_sweeps=6), model=model)
+    torch.testing.assert_close(res.init.motion.hand_pose, swept.motion.hand_pose)
+    with pytest.raises(ValueError, match="init_ik_sweeps"):
+        dataclasses.replace(preset("default"), init_ik_sweeps=0)

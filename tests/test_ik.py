@@ -189,6 +189,34 @@ def test_per_frame_weights_and_unobserved_frames(model):
     assert float((result.motion.transl[5] - 0.5 * (p["transl"][4] + p["transl"][6])).abs().max()) < 1e-3
 
 
+def test_neighbours_warm_sweeps_recover_frames_whose_palm_is_missing(model):
+    """Frames 3-5 of a slowly turning hand lose the wrist and the index and pinky MCPs
+    (a detector's zero-confidence keypoints): the analytic start aligns the two palm
+    joints left, which leaves the turn about the line between them free, and the frame's
+    own Levenberg-Marquardt stays where it lands. Restarting every frame from its
+    neighbours' solutions (``landmark_ik_config(None, sweeps)``) finds the hand."""
+    from handmotion.fit.init import landmark_ik_config
+    from handmotion.geometry.rotations import rotmat_to_axis_angle
+
+    T, g = 9, torch.Generator().manual_seed(108)
+    p = random_params(model, 1, seed=8)
+    axis = torch.randn(3, generator=g, dtype=F64)
+    turn = torch.stack([axis_angle_to_rotmat(axis / axis.norm() * 0.05 * t) for t in range(T)])  # 2.9 deg per frame
+    q = dict(p, global_orient=rotmat_to_axis_angle(turn @ axis_angle_to_rotmat(p["global_orient"][0])),
+             hand_pose=p["hand_pose"].expand(T, -1, -1), transl=p["transl"].expand(T, -1))
+    joints = posed_joints(model, q)
+    noisy = joints + 0.002 * torch.randn(joints.shape, generator=g, dtype=F64)
+    weights = torch.ones(T, 21, dtype=F64)
+    weights[3:6, [OPENPOSE_JOINT_NAMES.index(n) for n in ("wrist", "index1", "pinky1")]] = 0.0
+    errors = {}
+    for name, config in (("own", IKConfig()), ("neighbours", landmark_ik_config(None, 6))):
+        fitted = fit_ik(noisy, model, weights, betas=p["betas"], config=config).motion.joints(model)
+        errors[name] = 1000 * (fitted - joints).norm(dim=-1).mean(-1)  # (T,) mm, every joint
+    assert errors["own"][3:6].max() > 20.0  # a frame turned away from the hand
+    assert errors["neighbours"][3:6].max() < 7.0
+    assert errors["neighbours"].max() < 7.0 and errors["neighbours"].mean() <= errors["own"].mean()
+
+
 def test_left_hand_round_trip(model):
     left_model = mirror_hand_model(model)
     p = random_params(model, 6, seed=6)

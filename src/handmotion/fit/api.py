@@ -114,7 +114,8 @@ def fit(
     if evidence.handedness_score is None and config.handedness_ramp is not None:
         config = replace(config, handedness_ramp=None)  # nothing to weigh by; recorded as not run
     with intra_op_threads(config.num_threads), flushed_denormals():
-        init = initialize(evidence, model, fill_gaps=method.fill_gaps, shape_sd_m=config.init_shape_sd_m)
+        init = initialize(evidence, model, fill_gaps=method.fill_gaps, shape_sd_m=config.init_shape_sd_m,
+                          ik_sweeps=config.init_ik_sweeps)
         objective_evidence = (evidence if config.handedness_ramp is None
                               else evidence.weighted_by_handedness(*config.handedness_ramp))
         params, reports, weak = run_stages(objective_evidence, init, model, prior, config, progress=progress,

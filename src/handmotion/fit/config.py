@@ -175,6 +175,11 @@ class FitConfig:
     # lengths corrected for the landmarks' noise under a shape prior for distances known to
     # about this many metres; None: the IK's own shape fit (mean lengths, then the positions)
     init_shape_sd_m: float | None = None
+    # sweeps of the initial IK on a detector's landmarks that restart every frame from the
+    # solutions of the nearest frames with evidence either side and keep whichever has the
+    # lower IK energy (fit/init.py, landmark_ik_config); None: the IK's own warm starts (from
+    # the predecessor, frames above 4x its energy, 2 sweeps)
+    init_ik_sweeps: int | None = None
     gap_pose: str = "fitted"  # the local pose returned on frames without evidence: GAP_POSES
     # with gap_pose "slerp": frames whose summed keypoint confidence is below this fraction
     # of the track's median (over frames with evidence) do not anchor the SLERP, they are
@@ -218,6 +223,8 @@ class FitConfig:
             raise ValueError(f"kp2d_reference_px must be > 0 or None, got {self.kp2d_reference_px}")
         if self.init_shape_sd_m is not None and not self.init_shape_sd_m > 0:
             raise ValueError(f"init_shape_sd_m must be > 0 or None, got {self.init_shape_sd_m}")
+        if self.init_ik_sweeps is not None and self.init_ik_sweeps < 1:
+            raise ValueError(f"init_ik_sweeps must be >= 1 or None, got {self.init_ik_sweeps}")
         if self.overlap < 0:
             raise ValueError(f"overlap must be >= 0, got {self.overlap}")
         if any("latent" in s.variables for s in self.stages) != get_method(self.method).uses_prior:

@@ -16,7 +16,7 @@ the nearest value before the first and after the last (geometry/interpolate.py).
 from __future__ import annotations
 
 import logging
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import Any
 
 import numpy as np
@@ -165,30 +165,42 @@ def _joints_without_translation(motion: HandMotion, model: Any) -> torch.Tensor:
     return motion.replace(transl=torch.zeros_like(motion.transl)).joints(side_model)
 
 
-def landmark_ik_config(shape_sd_m: float | None) -> IKConfig:
+def landmark_ik_config(shape_sd_m: float | None, sweeps: int | None = None) -> IKConfig:
     """The IK settings of the initialisation from a detector's landmarks: the IK's defaults
-    (None), or with ``shape_sd_m`` (metres) the shape estimated from bone lengths corrected
+    (both None), or with ``shape_sd_m`` (metres) the shape estimated from bone lengths corrected
     for the landmarks' noise (``IKConfig.betas_length_debias``), under a shape prior that
     takes a landmark distance to be known to about ``shape_sd_m`` (prior weight
     ``shape_sd_m^2`` per unit^2 of betas, motion/ik_shape.py), and no least-squares round
-    on the joint positions (which fits the landmarks' noise into the shape)."""
-    if shape_sd_m is None:
-        return IKConfig()
-    return IKConfig(betas_prior_weight=shape_sd_m**2, betas_rounds=0, betas_length_debias=True)
+    on the joint positions (which fits the landmarks' noise into the shape); with
+    ``sweeps``, that many warm sweeps restarting every frame from the solutions of the
+    nearest valid frames either side (``IKConfig.warm_from_neighbours``, no cost threshold).
+
+    The neighbours' restarts matter where a frame's own start is ill-posed: the analytic
+    start aligns the palm joints (wrist and finger MCPs), and with two or three of them
+    missing (a detector's zero-confidence keypoints) it can land the hand turned by up to
+    180 degrees, a minimum the frame's Levenberg-Marquardt does not leave (docs/ik.md)."""
+    config = IKConfig() if shape_sd_m is None else IKConfig(
+        betas_prior_weight=shape_sd_m**2, betas_rounds=0, betas_length_debias=True)
+    if sweeps is None:
+        return config
+    return replace(config, warm_sweeps=sweeps, warm_from_neighbours=True, restart_cost_ratio=0.0,
+                               restart_cost_floor_m2=0.0)
 
 
-def _from_landmarks(ev: Evidence, model, shape_sd_m: float | None) -> tuple[dict[str, torch.Tensor], torch.Tensor]:
+def _from_landmarks(ev: Evidence, model, shape_sd_m: float | None,
+                    sweeps: int | None) -> tuple[dict[str, torch.Tensor], torch.Tensor]:
     motion = ik_from_landmarks(ev.landmarks3d, ev.keypoints2d_px, ev.K, ev.confidence, model, ev.present, fps=ev.fps,
-                               config=landmark_ik_config(shape_sd_m))
+                               config=landmark_ik_config(shape_sd_m, sweeps))
     return {k: getattr(motion, k).detach() for k in ("global_orient", "hand_pose", "transl", "betas")}, motion.valid
 
 
 def initialize(evidence: Evidence | Observations, model, fill_gaps: bool = True,
-               shape_sd_m: float | None = None) -> Initialization:
+               shape_sd_m: float | None = None, ik_sweeps: int | None = None) -> Initialization:
     """Initial right-hand motion for a track's evidence (already mirrored to a right
     hand, see fit/api.py; Observations are converted with ``Evidence.from_observations``)
-    with the right-hand ``model``; ``shape_sd_m``: the shape estimate from landmarks
-    (``landmark_ik_config``; ``FitConfig.init_shape_sd_m``).
+    with the right-hand ``model``; ``shape_sd_m`` and ``ik_sweeps``: the shape estimate and
+    the neighbours' warm sweeps of the IK on landmarks (``landmark_ik_config``;
+    ``FitConfig.init_shape_sd_m``, ``FitConfig.init_ik_sweeps``).
 
     With ``fill_gaps`` frames without an estimate are filled (SLERP / linear, by time
     stamp); without it they hold zeros and ``motion.valid`` is False there (the
@@ -199,7 +211,7 @@ def initialize(evidence: Evidence | Observations, model, fill_gaps: bool = True,
     if ev.init_present is not None:
         arrays, present, source = *_from_external(ev), "external"
     elif ev.landmarks3d is not None:
-        arrays, present, source = *_from_landmarks(ev, model, shape_sd_m), "landmarks3d"
+        arrays, present, source = *_from_landmarks(ev, model, shape_sd_m, ik_sweeps), "landmarks3d"
     else:
         arrays, present, source = *_from_keypoints2d(ev, model), "keypoints2d"
     valid = present & ev.present if source != "external" else present

@@ -27,7 +27,9 @@ Method (all frames in parallel; frames are independent given betas):
    betas and the translations given the rotations, and a warm-started LM refinement;
 5. temporal warm starts: a frame whose cost is much higher than its predecessor's is
    restarted from the predecessor's solution and keeps whichever is better
-   (``warm_sweeps`` sweeps).
+   (``warm_sweeps`` sweeps); with ``warm_from_neighbours``, from the nearest valid frames
+   either side (the initialisation from a detector's landmarks restarts every frame so,
+   fit/init.py ``landmark_ik_config``).
 
 Layout: this module is the solver; the kinematic model and its Jacobians are
 motion/ik_kinematics.py, step 1 is motion/ik_shape.py. The video pipeline's use of it
@@ -73,6 +75,8 @@ class IKConfig:
     warm_sweeps: int = 2  # temporal sweeps restarting poor frames from their predecessor
     restart_cost_ratio: float = 4.0  # a frame is restarted when its cost exceeds this times its predecessor's ...
     restart_cost_floor_m2: float = 1e-6  # ... plus this (m^2)
+    # restart from the nearest valid frames either side (False: from the predecessor only)
+    warm_from_neighbours: bool = False
     damping: float = 1e-4  # initial LM damping, relative to the diagonal of J^T J
     step_tolerance: float = 1e-9  # stop a pass when no frame's step exceeds this (m or rad)
     rom_weight: float = 1e-2  # per rad^2 outside the active range of motion (anatomy.rom_violation)
@@ -333,6 +337,17 @@ def _right_model(model: Any) -> Any:
     return model if side == "right" else mirror_hand_model(model)
 
 
+def _warm_pairs(valid: torch.Tensor, neighbours: bool) -> list[tuple[torch.Tensor, torch.Tensor]]:
+    """(frames, sources) index pairs of one warm sweep: each valid frame t > 0 and its
+    predecessor t - 1; with ``neighbours``, each valid frame and the nearest valid frame
+    before it, then each valid frame and the nearest valid frame after it."""
+    if not neighbours:
+        frames = torch.nonzero(valid[1:])[:, 0] + 1
+        return [(frames, frames - 1)]
+    idx = torch.nonzero(valid)[:, 0]
+    return [(idx[1:], idx[:-1]), (idx[:-1], idx[1:])]
+
+
 def _fit_right(
     joints: torch.Tensor, w: torch.Tensor, model: Any, betas: torch.Tensor | None, config: IKConfig
 ) -> tuple[_State, torch.Tensor, torch.Tensor, int, dict[str, float]]:
@@ -385,21 +400,23 @@ def _fit_right(
         torch.cat([s.cost for s in states]), tuple(torch.cat(parts) for parts in zip(*(s.cache for s in states))),
     )
     for _ in range(config.warm_sweeps if T > 1 else 0):
-        prev_cost = state.cost[:-1]
-        poor = torch.cat([torch.zeros(1, dtype=torch.bool, device=state.cost.device),
-                          state.cost[1:] > config.restart_cost_ratio * prev_cost + config.restart_cost_floor_m2])
-        poor &= valid
-        if not bool(poor.any()):
+        restarted = 0
+        for frames, sources in _warm_pairs(valid, config.warm_from_neighbours):
+            poor = state.cost[frames] > config.restart_cost_ratio * state.cost[sources] + config.restart_cost_floor_m2
+            if not bool(poor.any()):
+                continue
+            idx, src = frames[poor], sources[poor]
+            candidate, k = problem.solve(state.index(src), target[idx], w[idx], config.warm_iterations)
+            iterations += k
+            restarted += len(idx)
+            current = _State(state.R_g[idx], state.theta[idx], state.transl[idx], state.cost[idx], tuple(c[idx] for c in state.cache))
+            merged = current.select(candidate.cost < current.cost, candidate)
+            log.debug("ik warm sweep: %d frames restarted, %d improved", len(idx), int((candidate.cost < current.cost).sum()))
+            state.R_g[idx], state.theta[idx], state.transl[idx], state.cost[idx] = merged.R_g, merged.theta, merged.transl, merged.cost
+            for full, part in zip(state.cache, merged.cache):
+                full[idx] = part
+        if not restarted:
             break
-        idx = torch.nonzero(poor)[:, 0]
-        candidate, k = problem.solve(state.index(idx - 1), target[idx], w[idx], config.warm_iterations)
-        iterations += k
-        current = _State(state.R_g[idx], state.theta[idx], state.transl[idx], state.cost[idx], tuple(c[idx] for c in state.cache))
-        merged = current.select(candidate.cost < current.cost, candidate)
-        log.debug("ik warm sweep: %d frames restarted, %d improved", len(idx), int((candidate.cost < current.cost).sum()))
-        state.R_g[idx], state.theta[idx], state.transl[idx], state.cost[idx] = merged.R_g, merged.theta, merged.transl, merged.cost
-        for full, part in zip(state.cache, merged.cache):
-            full[idx] = part
     timings["solve"] = time.perf_counter() - tic
     return state, betas, valid, iterations, timings
 
