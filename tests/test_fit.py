@@ -224,6 +224,7 @@ def test_default_preset_documents_its_departures_from_the_paper():
     assert preset("default").kp2d_scale(500.0) == pytest.approx(0.25) and preset("paper").kp2d_scale(500.0) == 1.0
     assert preset("default").init_shape_sd_m == preset("fast").init_shape_sd_m == 0.01
     assert preset("paper").init_shape_sd_m is None
+    assert preset("default").init_ik_sweeps == preset("fast").init_ik_sweeps == 6 and preset("paper").init_ik_sweeps is None
 
 
 def test_pose_residual_runs_only_with_3d_landmarks(sim, model):

@@ -50,7 +50,10 @@ away from its path where nothing is seen; that solve weighs the translation's ac
 by ``DEFAULT_GAP_TRANSL_ACCEL``, so a hand keeps its speed into a gap; and (issue 12) the
 returned local pose of a frame whose keypoints are much less confident than its track's
 usual is SLERP between the stronger frames either side, as over a gap
-(``DEFAULT_GAP_ANCHOR_FRACTION``).
+(``DEFAULT_GAP_ANCHOR_FRACTION``); and (issue 12) the initialisation from a detector's
+landmarks takes the shape from noise-corrected bone lengths (``DEFAULT_INIT_SHAPE_SD_M``)
+and restarts every frame of its IK from the neighbours' solutions either side
+(``DEFAULT_INIT_IK_SWEEPS``).
 Iterations 100 + 150: as accurate as 150 + 250 and 400 + 400 on the measured sequences, and
 inside the 10 s budget for 300 frames (docs/fitting.md).
 
@@ -379,6 +382,14 @@ DEFAULT_KP2D_REFERENCE_LIGHTENS = True
 #: Chosen on the three tuning splits against the IK's own fit and 5.5 mm
 #: (docs/benchmarks.md, "The initial shape from noisy landmarks").
 DEFAULT_INIT_SHAPE_SD_M = 0.01
+#: ``FitConfig.init_ik_sweeps`` of ``default`` and ``fast``: the initial IK on a detector's
+#: landmarks restarts every frame from the nearest frames with evidence either side, 6
+#: sweeps. Where two or three palm joints are missing its own start can land a frame far
+#: from the hand: on the real-motion training split the initial IK is 12.72 mm PA-MPJPE
+#: with 3.1% of its frames above 25 mm, with these 10.01 mm and none (benchmarks/init_ik.py).
+#: Chosen on the three tuning splits against the IK's own warm starts and 3 and 12 sweeps
+#: (docs/benchmarks.md, "The initial IK's warm starts").
+DEFAULT_INIT_IK_SWEEPS = 6
 #: ``FitConfig.gap_transl_accel`` of ``default`` and ``fast`` (issue 12; not in the paper):
 #: the translation acceleration weight of the root's solve over frames without evidence,
 #: 30x the stages' ``DEFAULT_TRANSL_ACCEL_WEIGHT``. A heavier weight carries a hand through
@@ -418,6 +429,7 @@ def preset(name: str = "default", method: str = DEFAULT_METHOD, seed: int = 0,
                      kp2d_reference_px=None if name == "paper" else DEFAULT_KP2D_REFERENCE_PX,
                      kp2d_reference_lightens=name != "paper" and DEFAULT_KP2D_REFERENCE_LIGHTENS,
                      init_shape_sd_m=None if name == "paper" else DEFAULT_INIT_SHAPE_SD_M,
+                     init_ik_sweeps=None if name == "paper" else DEFAULT_INIT_IK_SWEEPS,
                      solve_gap_root=name != "paper", gap_transl_accel=None if name == "paper" else DEFAULT_GAP_TRANSL_ACCEL,
                      gap_anchor_fraction=None if name == "paper" else DEFAULT_GAP_ANCHOR_FRACTION)
 
