@@ -108,14 +108,17 @@ def test_quick_protocol_on_the_validation_recording(shared_data, tmp_path):
 def test_fixed_point_exact_evidence_keeps_the_initialisation(shared_data):
     """With exact evidence the fit must not pull a near-perfect start away from the truth.
     grab__right_12 (a fist closing; training split): without the pose residual stage 2
-    ended 0.88 mm and PCA 1.27 mm above the start here (docs/benchmarks.md)."""
+    ended 0.88 mm and PCA 1.27 mm above the start here (docs/benchmarks.md). The start is
+    the initial IK of the ``fast`` preset: 4.07 mm here with its 6 sweeps from the
+    neighbours (``FitConfig.init_ik_sweeps``), 3.96 with the IK's own warm starts; every
+    row that fits pose ends below it (3.84-4.02)."""
     from handmotion.hand import load_hand_model
 
     folder = _leap(shared_data)
     model = load_hand_model("openhand", side="right")
     seqs = rm.real_sequences(folder, ["grab__right_12"], sim=rm.EXACT, max_seconds=1.5)
     init = rm.evaluate_rows(seqs, ["per-frame"], model, preset="fast")["per-frame"]["metrics"]["PA-MPJPE"]
-    assert init < 4.0
+    assert init < 4.2
     got = rm.evaluate_rows(seqs, list(rm.POSE_FIT_ROWS), model, preset="fast")
     for row in rm.POSE_FIT_ROWS:
         assert got[row]["metrics"]["PA-MPJPE"] <= init + 0.5, (row, got[row]["metrics"]["PA-MPJPE"], init)
