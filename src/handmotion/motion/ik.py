@@ -399,10 +399,18 @@ def _fit_right(
         torch.cat([s.R_g for s in states]), torch.cat([s.theta for s in states]), torch.cat([s.transl for s in states]),
         torch.cat([s.cost for s in states]), tuple(torch.cat(parts) for parts in zip(*(s.cache for s in states))),
     )
+    pairs = _warm_pairs(valid, config.warm_from_neighbours)
+    # With the neighbours' sweeps a frame is restarted from a source only when the source's
+    # solution changed since this direction last tried it: the same start gives the same
+    # candidate, which the frame's cost (never higher since) would refuse again.
+    tried = [torch.zeros(T, dtype=torch.bool, device=valid.device) for _ in pairs] if config.warm_from_neighbours else None
     for _ in range(config.warm_sweeps if T > 1 else 0):
         restarted = 0
-        for frames, sources in _warm_pairs(valid, config.warm_from_neighbours):
+        for d, (frames, sources) in enumerate(pairs):
             poor = state.cost[frames] > config.restart_cost_ratio * state.cost[sources] + config.restart_cost_floor_m2
+            if tried is not None:
+                poor &= ~tried[d][sources]
+                tried[d][:] = True
             if not bool(poor.any()):
                 continue
             idx, src = frames[poor], sources[poor]
@@ -410,11 +418,15 @@ def _fit_right(
             iterations += k
             restarted += len(idx)
             current = _State(state.R_g[idx], state.theta[idx], state.transl[idx], state.cost[idx], tuple(c[idx] for c in state.cache))
-            merged = current.select(candidate.cost < current.cost, candidate)
-            log.debug("ik warm sweep: %d frames restarted, %d improved", len(idx), int((candidate.cost < current.cost).sum()))
+            better = candidate.cost < current.cost
+            merged = current.select(better, candidate)
+            log.debug("ik warm sweep: %d frames restarted, %d improved", len(idx), int(better.sum()))
             state.R_g[idx], state.theta[idx], state.transl[idx], state.cost[idx] = merged.R_g, merged.theta, merged.transl, merged.cost
             for full, part in zip(state.cache, merged.cache):
                 full[idx] = part
+            if tried is not None:
+                for mask in tried:
+                    mask[idx[better]] = False
         if not restarted:
             break
     timings["solve"] = time.perf_counter() - tic
