@@ -208,13 +208,17 @@ def test_neighbours_warm_sweeps_recover_frames_whose_palm_is_missing(model):
     noisy = joints + 0.002 * torch.randn(joints.shape, generator=g, dtype=F64)
     weights = torch.ones(T, 21, dtype=F64)
     weights[3:6, [OPENPOSE_JOINT_NAMES.index(n) for n in ("wrist", "index1", "pinky1")]] = 0.0
-    errors = {}
+    errors, results = {}, {}
     for name, config in (("own", IKConfig()), ("neighbours", landmark_ik_config(None, 6))):
-        fitted = fit_ik(noisy, model, weights, betas=p["betas"], config=config).motion.joints(model)
-        errors[name] = 1000 * (fitted - joints).norm(dim=-1).mean(-1)  # (T,) mm, every joint
+        results[name] = fit_ik(noisy, model, weights, betas=p["betas"], config=config)
+        errors[name] = 1000 * (results[name].motion.joints(model) - joints).norm(dim=-1).mean(-1)  # (T,) mm, every joint
     assert errors["own"][3:6].max() > 20.0  # a frame turned away from the hand
     assert errors["neighbours"][3:6].max() < 7.0
     assert errors["neighbours"].max() < 7.0 and errors["neighbours"].mean() <= errors["own"].mean()
+    # a source unchanged since its direction last tried it is not tried again: once nothing
+    # improves, the sweeps stop before all 6 x 2 passes have run
+    config = landmark_ik_config(None, 6)
+    assert results["neighbours"].iterations < config.init_iterations + 6 * 2 * config.warm_iterations
 
 
 def test_left_hand_round_trip(model):

@@ -177,14 +177,14 @@ def landmark_ik_config(shape_sd_m: float | None, sweeps: int | None = None) -> I
 
     The neighbours' restarts matter where a frame's own start is ill-posed: the analytic
     start aligns the palm joints (wrist and finger MCPs), and with two or three of them
-    missing (a detector's zero-confidence keypoints) it can land the hand turned by up to
-    180 degrees, a minimum the frame's Levenberg-Marquardt does not leave (docs/ik.md)."""
+    missing (a detector's zero-confidence keypoints) it can land the hand turned far from
+    the truth, in a minimum the frame's Levenberg-Marquardt does not leave (docs/ik.md)."""
     config = IKConfig() if shape_sd_m is None else IKConfig(
         betas_prior_weight=shape_sd_m**2, betas_rounds=0, betas_length_debias=True)
     if sweeps is None:
         return config
     return replace(config, warm_sweeps=sweeps, warm_from_neighbours=True, restart_cost_ratio=0.0,
-                               restart_cost_floor_m2=0.0)
+                   restart_cost_floor_m2=0.0)
 
 
 def _from_landmarks(ev: Evidence, model, shape_sd_m: float | None,
