@@ -31,7 +31,7 @@ from handmotion.evaluate.metrics import pa_mpjpe
 from handmotion.evaluate.rows import pooled_joint_metrics
 from handmotion.fit import preset
 from handmotion.fit.init import initialize
-from handmotion.geometry.rotations import axis_angle_to_rotmat
+from handmotion.geometry.rotations import axis_angle_to_rotmat, geodesic_distance
 from handmotion.hand import load_hand_model
 from handmotion.motion.datasets.trajectories import leap_training_recordings
 from handmotion.runtime import shared_data_root
@@ -45,12 +45,6 @@ FAR_MM = 25.0
 NUDGE_M = 1e-5
 #: A frame whose initial orientation moves by more than this under the nudge counts as unstable (degrees).
 TURN_DEG = 10.0
-
-
-def turn_deg(a: torch.Tensor, b: torch.Tensor) -> torch.Tensor:
-    """(T,) angle between two (T, 3) axis-angle orientations, degrees."""
-    R = axis_angle_to_rotmat(a).transpose(-1, -2) @ axis_angle_to_rotmat(b)
-    return torch.rad2deg(torch.arccos(((R.diagonal(dim1=-2, dim2=-1).sum(-1) - 1) / 2).clamp(-1, 1)))
 
 
 def main() -> None:
@@ -74,12 +68,14 @@ def main() -> None:
         with torch.no_grad():
             joints = [i.motion.joints(model).to(torch.float64) for i in inits]
         present = [i.present for i in inits]
-        args = ([s.gt_joints for s in seqs], present)
-        pa = pooled_joint_metrics(joints, *args, joint_masks=[s.joint_mask for s in seqs], root=rm.ROOT)["PA-MPJPE"]
+        pa = pooled_joint_metrics(joints, [s.gt_joints for s in seqs], present, joint_masks=[s.joint_mask for s in seqs],
+                                  root=rm.ROOT)["PA-MPJPE"]
         per_frame = torch.cat([pa_mpjpe(j[m][:, None], s.gt_joints[m][:, None], joint_mask=s.joint_mask[m][:, None])
                                for j, s, m in zip(joints, seqs, present)])  # (frames,) mm
         far = float((per_frame > FAR_MM).double().mean())
-        moved = [turn_deg(a.motion.global_orient, b.motion.global_orient)[a.present & b.present] for a, b in zip(inits, again)]
+        moved = [torch.rad2deg(geodesic_distance(axis_angle_to_rotmat(a.motion.global_orient),
+                                                 axis_angle_to_rotmat(b.motion.global_orient)))[a.present & b.present]
+                 for a, b in zip(inits, again)]  # degrees
         unstable = int(sum(int((m > TURN_DEG).sum()) for m in moved))
         n = int(sum(int(m.numel()) for m in moved))
         name = "its own warm starts (None)" if sweeps is None else f"{sweeps} sweeps from the neighbours"

@@ -338,9 +338,10 @@ def _right_model(model: Any) -> Any:
 
 
 def _warm_pairs(valid: torch.Tensor, neighbours: bool) -> list[tuple[torch.Tensor, torch.Tensor]]:
-    """(frames, sources) index pairs of one warm sweep: each valid frame t > 0 and its
-    predecessor t - 1; with ``neighbours``, each valid frame and the nearest valid frame
-    before it, then each valid frame and the nearest valid frame after it."""
+    """(frames, sources) index pairs of one warm sweep, each an (N,) int64 tensor of frame
+    indices into ``valid`` (T,) bool: each valid frame t > 0 and its predecessor t - 1;
+    with ``neighbours``, two pairs: each valid frame and the nearest valid frame before it,
+    then each valid frame and the nearest valid frame after it."""
     if not neighbours:
         frames = torch.nonzero(valid[1:])[:, 0] + 1
         return [(frames, frames - 1)]
@@ -405,7 +406,7 @@ def _fit_right(
     # candidate, which the frame's cost (never higher since) would refuse again.
     tried = [torch.zeros(T, dtype=torch.bool, device=valid.device) for _ in pairs] if config.warm_from_neighbours else None
     for _ in range(config.warm_sweeps if T > 1 else 0):
-        restarted = 0
+        restarted = False
         for d, (frames, sources) in enumerate(pairs):
             poor = state.cost[frames] > config.restart_cost_ratio * state.cost[sources] + config.restart_cost_floor_m2
             if tried is not None:
@@ -416,7 +417,7 @@ def _fit_right(
             idx, src = frames[poor], sources[poor]
             candidate, k = problem.solve(state.index(src), target[idx], w[idx], config.warm_iterations)
             iterations += k
-            restarted += len(idx)
+            restarted = True
             current = _State(state.R_g[idx], state.theta[idx], state.transl[idx], state.cost[idx], tuple(c[idx] for c in state.cache))
             better = candidate.cost < current.cost
             merged = current.select(better, candidate)
