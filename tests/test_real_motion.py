@@ -71,6 +71,21 @@ def test_finger_flexion_and_interpolation():
     assert torch.allclose(filled[1], (2 * torch.tensor(lm[0]) + torch.tensor(lm[3])) / 3)
 
 
+def test_still_hand_scores_the_recorded_motions_own_acceleration():
+    """A hand moved rigidly scores 0; fingers shaking by +-d on alternate frames score
+    their acceleration 4 d on every non-root joint with ground truth (the root's is 0)."""
+    joints, mask = _straight_hand(T=12)
+    rigid = rm.RealSequence("rigid", None, joints, mask, torch.zeros(12, dtype=torch.bool))
+    assert rm.still_hand_acceleration([rigid]) == pytest.approx(0.0, abs=1e-9)
+    d = 0.002  # metres
+    shaking = joints.clone()
+    sign = torch.tensor([(-1.0) ** t for t in range(12)], dtype=torch.float64)[:, None]
+    others = [j for j in range(21) if j not in (rm.ROOT, rm.MASKED_JOINT)]
+    shaking[:, others, 2] += d * sign
+    seq = rm.RealSequence("shaking", None, shaking, mask, torch.zeros(12, dtype=torch.bool))
+    assert rm.still_hand_acceleration([seq]) == pytest.approx(4 * d * 1000 * len(others) / (len(others) + 1), rel=1e-9)
+
+
 def test_targets_compare_stage2_with_each_reference():
     rows = {r: {"metrics": {"PA-MPJPE": 10.0, "PA-MPJPE gaps": 10.0, "RA-ACC": 10.0}} for r in ("landmarks", "interpolation", "per-frame")}
     rows["ik-floor"] = {"metrics": {"PA-MPJPE": 3.0}}
@@ -92,6 +107,7 @@ def test_quick_protocol_on_the_validation_recording(shared_data, tmp_path):
     _leap(shared_data)
     report = rm.run_real_motion(quick=True, out_dir=tmp_path, progress=False, data_root=shared_data)
     assert (tmp_path / "real_motion.md").is_file() and (tmp_path / "real_motion.json").is_file()
+    assert report["still_hand_ra_acc"] > 0 and "RA-ACC of a hand held still" in (tmp_path / "real_motion.md").read_text()
     rows = {r: v["metrics"] for r, v in report["rows"].items()}
     for row, metrics in rows.items():
         for key in ("PA-MPJPE", "RA-ACC"):

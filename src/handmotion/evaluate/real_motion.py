@@ -309,6 +309,34 @@ def _pearson(x: torch.Tensor, y: torch.Tensor) -> float:
     return float((x * y).sum()) / den if den > 0 else float("nan")
 
 
+def _pooled_acceleration_error(preds: list[torch.Tensor], seqs: Sequence[RealSequence], masks: list[torch.Tensor]) -> float:
+    """RA-ACC (mm/frame^2) of (T, 21, 3) predictions on the frames of ``masks`` (T,),
+    pooled over the tracks by their number of accelerations; NaN if none."""
+    num = den = 0.0
+    for p, s, m in zip(preds, seqs, masks):
+        n = int(m.sum()) - 2
+        if n > 0:
+            num += n * evaluate_motion(p, s.gt_joints, mask=m, joint_mask=s.joint_mask, root=ROOT)["RA-ACC"]
+            den += n
+    return num / den if den else float("nan")
+
+
+def still_hand_acceleration(seqs: Sequence[RealSequence]) -> float:
+    """RA-ACC (mm/frame^2) on every frame of a hand held still: each track's recorded joints
+    replaced by their mean root-relative pose carried along the recorded root, so that
+    its root-relative acceleration is zero and the score is the recorded motion's own
+    (the Leap tracker's jitter included). A fit whose jitter were none at all, but that
+    did not follow the recorded accelerations, scores this."""
+    preds, masks = [], []
+    for s in seqs:
+        jm = s.joint_mask[..., None].to(s.gt_joints.dtype)
+        rel = s.gt_joints - s.gt_joints[:, ROOT:ROOT + 1]
+        mean = (rel * jm).sum(0) / jm.sum(0).clamp(min=1.0)
+        preds.append(s.gt_joints[:, ROOT:ROOT + 1] + mean)
+        masks.append(torch.ones(s.gt_joints.shape[0], dtype=torch.bool))
+    return _pooled_acceleration_error(preds, seqs, masks)
+
+
 def _metrics(preds: list[torch.Tensor], seqs: Sequence[RealSequence], masks: list[torch.Tensor]) -> dict[str, float]:
     """Pooled PA-MPJPE (all evaluated frames, inside gaps), RA-ACC and flexion correlations."""
     out: dict[str, float] = {}
@@ -321,13 +349,7 @@ def _metrics(preds: list[torch.Tensor], seqs: Sequence[RealSequence], masks: lis
                 num += n * evaluate_motion(p, s.gt_joints, mask=fm, joint_mask=s.joint_mask, root=ROOT)["PA-MPJPE"]
                 den += n
         out[key] = num / den if den else float("nan")
-    acc_num = acc_den = 0.0
-    for p, s, m in zip(preds, seqs, masks):
-        n = int(m.sum()) - 2
-        if n > 0:
-            acc_num += n * evaluate_motion(p, s.gt_joints, mask=m, joint_mask=s.joint_mask, root=ROOT)["RA-ACC"]
-            acc_den += n
-    out["RA-ACC"] = acc_num / acc_den if acc_den else float("nan")
+    out["RA-ACC"] = _pooled_acceleration_error(preds, seqs, masks)
     flex_p = torch.cat([finger_flexion(p)[m] for p, m in zip(preds, masks)])
     flex_g = torch.cat([finger_flexion(s.gt_joints)[m] for s, m in zip(seqs, masks)])
     for i, finger in enumerate(FINGER_CHAINS):
@@ -456,6 +478,11 @@ def render_markdown(report: dict[str, Any]) -> str:
     for t in report["targets"]:
         lines.append(f"| {t['target']} | {fmt(t['value'])} | {fmt(t['threshold'])} | "
                      f"{ {True: 'yes', False: '**no**', None: 'n/a'}[t['reached']] } |")
+    if report.get("still_hand_ra_acc") is not None:
+        lines += ["", f"RA-ACC of a hand held still (each track's mean root-relative recorded pose carried along "
+                      f"its recorded root: no root-relative acceleration, so the score is the recorded motion's own "
+                      f"acceleration, the tracker's jitter included): {report['still_hand_ra_acc']:.2f} mm/frame². "
+                      f"A fit scores less only where it follows the recorded accelerations."]
     lines += ["", "Ground truth: the recorded Leap joints (palm-centre joint 0 masked; RA metrics rooted at the "
               "middle-finger MCP). Raw landmarks and per-frame IK have no answer in gaps: evaluated on detected "
               "frames only. Flexion r: Pearson correlation of per-finger flexion (sum of the bend angles at the "
@@ -492,7 +519,7 @@ def run_real_motion(quick: bool = False, out_dir: str | Path | None = None, seed
         "seed": seed, "split": split, "settings": dataclasses.asdict(settings), "detector_sim": dataclasses.asdict(sim),
         "machine": f"{platform.machine()}, {torch.get_num_threads()} torch threads",
         "sequences": [{"name": s.name, "frames": int(s.gt_joints.shape[0]), "gap_frames": int(s.gap.sum())} for s in seqs],
-        "rows": rows, "targets": check_targets(rows),
+        "rows": rows, "targets": check_targets(rows), "still_hand_ra_acc": _finite({"v": still_hand_acceleration(seqs)})["v"],
         "units": {"PA-MPJPE": "mm", "PA-MPJPE gaps": "mm", "RA-ACC": "mm/frame^2", "flexion r": "Pearson r"},
     }
     report["seconds"] = time.perf_counter() - t0
