@@ -40,7 +40,7 @@ def variants() -> dict[str, object]:
         replace_stage(base, None, transl_accel=0.0), lr_step=200, lr_gamma=0.7)
     out["learning rate halved every 25 iterations"] = replace_schedule(base, lr_step=25, lr_gamma=0.5)
     out["shipped default (preset('default'), docs/fitting.md)"] = base
-    for w in (0.02, 0.1, 0.2, 0.5):
+    for w in (0.0, 0.02, 0.1, 0.2, 0.5):  # 0: what the 2D term does to the fingers (the thumb's flexion)
         out[f"2D weight {w:g} in stage 2"] = replace_stage(base, "stage2", kp2d=w)
     for w in (5e4, 2e5):
         out[f"3D weight {w:g} in stage 2"] = replace_stage(base, "stage2", landmarks3d=w)
@@ -60,7 +60,7 @@ def main() -> None:
     args = ap.parse_args()
     clips = TUNE_CLIPS + (REPORT_CLIPS if args.report else ())
     print("| variant | clips | covered: fit / interp. (ratio) | open: mean / median | jumps above ref. (largest excess) | "
-          "faster than allowed | phantom | double | flexion r | s |\n| --- | --- | --- | --- | --- | --- | ---: | ---: | ---: | ---: |")
+          "faster than allowed | phantom | double | flexion r (thumb) | s |\n| --- | --- | --- | --- | --- | --- | ---: | ---: | ---: | ---: |")
     for name, config in pick(variants(), args.variants).items():
         t0 = time.perf_counter()
         report = run_video_protocol(VideoSettings(clips=clips), cache_dir=args.cache, config=config)
@@ -69,10 +69,16 @@ def main() -> None:
                   f"({s['covered_ratio']:.2f}) | {s['open']:.3f} / {s['open_median']:.3f} | "
                   f"{s['hands_jump_above_reference']} of {s['fitted_hands']} ({s['max_jump_excess']:.3f}) | "
                   f"{s['hands_faster_than_allowed']} of {s['fitted_hands']} | "
-                  f"{s['phantom_frames']} | {s['double_frames']} | {s['flexion_correlation_mean']:.2f} | "
+                  f"{s['phantom_frames']} | {s['double_frames']} | {s['flexion_correlation_mean']:.2f} "
+                  f"(thumb {_r(s['flexion_correlation']['thumb'])}) | "
                   f"{time.perf_counter() - t0:.0f} |", flush=True)
         if args.per_clip:
             print(f"|  | per clip, covered: {'; '.join(_covered(c) for c in report['clips'])} |" + " |" * 8, flush=True)
+
+
+def _r(value: float | None) -> str:
+    """A correlation to two decimals, '-' where there is none."""
+    return "-" if value is None else f"{value:.2f}"
 
 
 def _covered(clip: dict) -> str:
