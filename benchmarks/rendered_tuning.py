@@ -10,7 +10,10 @@ the tracker, ``hand_tracker.TRACKER_ID``, whose detections it holds) and every v
 refits them.
 Printed per variant, PA-MPJPE (mm) against the rendered motion's joints: the fit over all
 frames and over the occluded frames, on the tracks fitted as right hands (the rendered
-hand's side) and on all tracks; the per-frame estimate (detected frames) for reference.
+hand's side) and on all tracks; the per-frame estimate (detected frames) for reference;
+the finger flexion's Pearson r against the rendered motion's (detected frames, all tracks;
+the video protocol's definition, ``video_scores.flexion``), the thumb's and the five
+fingers' mean, of the fit and of the per-frame estimate.
 Recording k is rendered with seed ``EVAL_SEED_BASE + 800 + k`` (the report split uses
 ``+ 700 + k``).
 
@@ -27,10 +30,12 @@ import sys
 import time
 from pathlib import Path
 
+import numpy as np
 import torch
 
 from handmotion.constants import EVAL_SEED_BASE
 from handmotion.evaluate.rows import pooled_joint_metrics
+from handmotion.evaluate.video_scores import flexion, flexion_correlation
 from handmotion.fit import fit, preset
 from handmotion.hand import load_hand_model
 from handmotion.motion.datasets.trajectories import leap_training_recordings
@@ -99,11 +104,17 @@ def score(recs: list[dict], config, model, prior) -> dict[str, float]:
         idx = [i for i in range(len(recs)) if keep[i]]
         return pooled_joint_metrics([pred[i] for i in idx], [gts[i] for i in idx], [masks[i] for i in idx])["PA-MPJPE"]
 
+    def thumb_r(pred, masks):  # all tracks (flexion is the same in a mirror image)
+        corr = flexion_correlation(np.concatenate([flexion(p[m].numpy()) for p, m in zip(pred, masks)]),
+                                   np.concatenate([flexion(g[m].numpy()) for g, m in zip(gts, masks)]))
+        return corr["thumb"], float(np.mean([v for v in corr.values() if v is not None]))
+
     every = [torch.ones_like(m) for m in detected]
     r_only, all_ = right, [True] * len(recs)
     return {"fit right": pa(preds, every, r_only), "occluded right": pa(preds, occluded, r_only),
             "per-frame right": pa(inits, detected, r_only), "fit all": pa(preds, every, all_),
-            "occluded all": pa(preds, occluded, all_), "per-frame all": pa(inits, detected, all_)}
+            "occluded all": pa(preds, occluded, all_), "per-frame all": pa(inits, detected, all_),
+            "flexion fit": thumb_r(preds, detected), "flexion per-frame": thumb_r(inits, detected)}
 
 
 def main() -> None:
@@ -119,12 +130,15 @@ def main() -> None:
     n_right = sum(r["obs"].side == "right" for r in recs)
     print(f"\ntuning split: {len(recs)} recordings, {n_right} fitted as right hands (the rendered side)\n")
     print("| variant | fit, right tracks | occluded, right | per-frame, right | fit, all tracks | occluded, all | "
-          "per-frame, all | s |\n| --- | ---: | ---: | ---: | ---: | ---: | ---: | ---: |")
+          "per-frame, all | flexion r, fit: thumb / mean | per-frame: thumb / mean | s |\n"
+          "| --- | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: |")
     for name, config in pick(variants(), args.variants).items():
         t0 = time.perf_counter()
         m = score(recs, config, model, prior)
         print(f"| {name} | {m['fit right']:.2f} | {m['occluded right']:.2f} | {m['per-frame right']:.2f} | "
-              f"{m['fit all']:.2f} | {m['occluded all']:.2f} | {m['per-frame all']:.2f} | {time.perf_counter() - t0:.0f} |",
+              f"{m['fit all']:.2f} | {m['occluded all']:.2f} | {m['per-frame all']:.2f} | "
+              f"{m['flexion fit'][0]:.2f} / {m['flexion fit'][1]:.2f} | "
+              f"{m['flexion per-frame'][0]:.2f} / {m['flexion per-frame'][1]:.2f} | {time.perf_counter() - t0:.0f} |",
               flush=True)
 
 
