@@ -190,16 +190,20 @@ def test_per_frame_weights_and_unobserved_frames(model):
 
 
 def test_neighbours_warm_sweeps_recover_frames_whose_palm_is_missing(model):
-    """Frames 3-5 of a slowly turning hand lose the wrist and the index and pinky MCPs
-    (a detector's zero-confidence keypoints): the analytic start aligns the two palm
-    joints left, which leaves the turn about the line between them free, and the frame's
-    own Levenberg-Marquardt stays where it lands. Restarting every frame from its
-    neighbours' solutions (``landmark_ik_config(None, sweeps)``) finds the hand."""
+    """Frames 3-5 of a slowly turning hand lose the wrist and the four finger MCPs (a
+    detector's zero-confidence keypoints): the analytic start has no palm joint to align
+    and puts the hand in its rest orientation at the origin, and the frame's own
+    Levenberg-Marquardt stays in the minimum it reaches from there (the IK's own warm
+    starts restart a frame only from its predecessor, and only above 4x its energy).
+    Restarting every frame from its neighbours' solutions (``landmark_ik_config(None,
+    sweeps)``) finds the hand. With two palm joints left instead, whether the frame's own
+    start lands far off depends on the last bits of floating point (over 20 mm on one
+    machine, 10 mm on another); with none, 12 of 12 seeds land 23-159 mm off."""
     from handmotion.fit.init import landmark_ik_config
     from handmotion.geometry.rotations import rotmat_to_axis_angle
 
-    T, g = 9, torch.Generator().manual_seed(108)
-    p = random_params(model, 1, seed=8)
+    T, g = 9, torch.Generator().manual_seed(101)
+    p = random_params(model, 1, seed=1)
     axis = torch.randn(3, generator=g, dtype=F64)
     turn = torch.stack([axis_angle_to_rotmat(axis / axis.norm() * 0.05 * t) for t in range(T)])  # 2.9 deg per frame
     q = dict(p, global_orient=rotmat_to_axis_angle(turn @ axis_angle_to_rotmat(p["global_orient"][0])),
@@ -207,7 +211,7 @@ def test_neighbours_warm_sweeps_recover_frames_whose_palm_is_missing(model):
     joints = posed_joints(model, q)
     noisy = joints + 0.002 * torch.randn(joints.shape, generator=g, dtype=F64)
     weights = torch.ones(T, 21, dtype=F64)
-    weights[3:6, [OPENPOSE_JOINT_NAMES.index(n) for n in ("wrist", "index1", "pinky1")]] = 0.0
+    weights[3:6, [OPENPOSE_JOINT_NAMES.index(n) for n in ("wrist", "index1", "middle1", "ring1", "pinky1")]] = 0.0
     errors, results = {}, {}
     for name, config in (("own", IKConfig()), ("neighbours", landmark_ik_config(None, 6))):
         results[name] = fit_ik(noisy, model, weights, betas=p["betas"], config=config)
