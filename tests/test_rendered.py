@@ -8,9 +8,12 @@ import json
 import math
 
 import pytest
+import torch
 
+from handmotion.hand import load_hand_model, mirror_hand_model
+from handmotion.motion import HandMotion
 from handmotion.motion.datasets.trajectories import LEAP_VALIDATION_RECORDINGS
-from handmotion.rendered import QUICK, ROWS, run_rendered
+from handmotion.rendered import FLEXION_ROWS, QUICK, ROWS, _flexion_r, run_rendered
 
 
 @pytest.fixture(scope="module")
@@ -40,8 +43,41 @@ def test_quick_rendered_protocol(quick_report):
     assert rows["fitted (HMP)"]["RA-ACC"] < rows["per-frame (detected frames)"]["RA-ACC"] / 2
     on_disk = json.loads((out / "rendered.json").read_text())
     assert on_disk["rows"] == rows and "fitted (HMP)" in (out / "rendered.md").read_text()
+    assert list(report["flexion_r"]) == [label for label, _ in FLEXION_ROWS]
+    assert "Finger flexion against the rendered motion" in (out / "rendered.md").read_text()
 
 
 def test_missing_recordings_name_the_folder(tmp_path):
     with pytest.raises(FileNotFoundError, match="HANDMOTION_SHARED_DATA"):
         run_rendered(QUICK, data_root=tmp_path, progress=False)
+
+
+def test_flexion_r_scores_each_finger_against_the_rendered_motion():
+    """The rendered motion's own joints score r = 1 on every finger, so does its mirror
+    image posed by the left hand (a hand fitted as left), a hand bending the other way
+    scores about -1, and frames left out by the detected mask do not count."""
+    model = load_hand_model("openhand", side="right")
+    T = 12
+    bend = torch.linspace(0.3, 1.0, T, dtype=torch.float64)[:, None, None]  # every finger's flexion grows
+
+    def joints(amount: torch.Tensor, hand=model, mirror: bool = False) -> torch.Tensor:
+        pose = torch.zeros(T, 15, 3, dtype=torch.float64)
+        pose[..., 2] = amount[..., 0]  # every finger joint about its z axis
+        motion = HandMotion(torch.zeros(T, 3), torch.zeros(T, 3), pose, torch.zeros(10), fps=30.0)
+        with torch.no_grad():
+            return (motion.mirrored() if mirror else motion).joints(hand).double()
+
+    gt = joints(bend)
+    detected = torch.ones(T, dtype=torch.bool)
+    detected[-3:] = False
+    wrong_after = gt.clone()
+    wrong_after[-3:] = joints(1.3 - bend)[-3:]  # only on frames the detector missed
+    cases = {"same": gt, "mirrored": joints(bend, mirror_hand_model(model), mirror=True), "reversed": joints(1.3 - bend),
+             "same where detected": wrong_after}
+    for name, pred in cases.items():
+        r = _flexion_r([{"pred": {"fit": pred}, "gt": gt, "masks": {"detected": detected}}], "fit")
+        assert set(r) == {"thumb", "index", "middle", "ring", "pinky"}
+        if name == "reversed":  # flexion is not linear in the joint angle: nearly -1
+            assert all(v < -0.99 for v in r.values()), r
+        else:
+            assert all(v == pytest.approx(1.0, abs=1e-6) for v in r.values()), (name, r)

@@ -17,7 +17,9 @@ saw, shared/data/real_motion/leap):
 4. per frame of the fitted track, the fit and the per-frame estimate (the fit's
    initialisation: IK on the detector's landmarks, SLERP over frames without one) are
    scored against the ground truth, over every frame and over the frames the occluder
-   covers (the hand's centre behind it).
+   covers (the hand's centre behind it); and per finger, the flexion's correlation with the
+   rendered motion's over the detected frames (the video protocol scores it against the
+   detector, which has no 3D truth).
 
 Rows: ``per-frame (detected frames)`` (no answer elsewhere), ``per-frame + SLERP`` and
 ``fitted`` over all frames, and the same three over the occluded frames. Metrics pooled
@@ -45,6 +47,7 @@ from handmotion.evaluate.protocols import crop_trajectory
 from handmotion.evaluate.rows import pooled_joint_metrics
 from handmotion.evaluate.simulate import SimConfig, place_in_camera
 from handmotion.evaluate.tables import JOINT_COLUMNS, Column, markdown_table, write_results
+from handmotion.evaluate.video_scores import flexion, flexion_correlation
 from handmotion.hand import load_hand_model, mirror_hand_model
 from handmotion.motion.datasets.trajectories import LEAP_VALIDATION_RECORDINGS, load_joint_trajectory, trajectory_to_motion
 from handmotion.pipeline import run
@@ -54,6 +57,8 @@ log = logging.getLogger(__name__)
 
 #: Target of issue 12: fitted PA-MPJPE at most this fraction of the per-frame estimate's.
 TARGET_RATIO = 0.8
+#: Rows of the flexion table: (label, estimate).
+FLEXION_ROWS: tuple[tuple[str, str], ...] = (("per-frame (IK on the detector's landmarks)", "init"), ("fitted (HMP)", "fit"))
 #: Row order of the tables: (row, estimate, frames).
 ROWS: tuple[tuple[str, str, str], ...] = (
     ("per-frame (detected frames)", "init", "detected"),
@@ -148,6 +153,16 @@ def _targets(rows: dict[str, dict[str, float | None]]) -> list[dict[str, Any]]:
     return out
 
 
+def _flexion_r(recs: list[dict[str, Any]], estimate: str) -> dict[str, float | None]:
+    """Per finger, the Pearson r between the ``estimate``'s flexion and the rendered
+    motion's (``video_scores.flexion``, the video protocol's definition) over the detected
+    frames of every recording (a mirror image bends its fingers alike, so a hand fitted as
+    left counts too); None where either is constant."""
+    masks = [r["masks"]["detected"].numpy() for r in recs]
+    return flexion_correlation(np.concatenate([flexion(r["pred"][estimate].numpy()[m]) for r, m in zip(recs, masks)]),
+                               np.concatenate([flexion(r["gt"].numpy()[m]) for r, m in zip(recs, masks)]))
+
+
 def _finite_or_none(metrics: dict[str, float]) -> dict[str, float | None]:
     return {k: (float(v) if np.isfinite(v) else None) for k, v in metrics.items()}
 
@@ -178,6 +193,7 @@ def run_rendered(settings: RenderedSettings = FULL, out_dir: str | Path | None =
         "what": "handmotion benchmark --protocol rendered (issue 12, protocol 3)", "version": __version__,
         "seed": seed, "settings": dataclasses.asdict(settings), "fps": PRIOR_FPS,
         "recordings": [r["info"] for r in recs], "rows": rows, "targets": _targets(rows),
+        "flexion_r": {label: _flexion_r(recs, estimate) for label, estimate in FLEXION_ROWS},
         "seconds": time.perf_counter() - t_start,
     }
     if out_dir is not None:
@@ -201,6 +217,12 @@ def render_markdown(report: dict[str, Any]) -> str:
     for t in report["targets"]:
         lines.append(f"| {t['target']} | {fmt(t['value'])} | {fmt(t['threshold'])} | "
                      f"{ {True: 'yes', False: '**no**', None: 'n/a'}[t['reached']] } |")
+    fingers = list(next(iter(report["flexion_r"].values())))
+    lines += ["", "Finger flexion against the rendered motion's, Pearson r over the detected frames (sum of the "
+              "angles between consecutive bones, as the video protocol scores it against the detector):", "",
+              "| estimate | " + " | ".join(fingers) + " |", "| --- |" + " ---: |" * len(fingers)]
+    for label, corr in report["flexion_r"].items():
+        lines.append(f"| {label} | " + " | ".join(fmt(corr[f]) for f in fingers) + " |")
     lines += ["", "| recording | track frames | detected | occluded frames | tracks | fitted side (truth: right) | "
               "per-frame PA-MPJPE (detected) | fitted PA-MPJPE | pipeline s |",
               "| --- | ---: | ---: | ---: | ---: | --- | ---: | ---: | ---: |"]
