@@ -35,13 +35,12 @@ import torch
 
 from handmotion.constants import EVAL_SEED_BASE
 from handmotion.evaluate.rows import pooled_joint_metrics
-from handmotion.evaluate.video_scores import flexion, flexion_correlation
 from handmotion.fit import fit, preset
 from handmotion.hand import load_hand_model
 from handmotion.motion.datasets.trajectories import leap_training_recordings
 from handmotion.observe.hand_tracker import TRACKER_ID
 from handmotion.prior import load_prior
-from handmotion.rendered import FULL, evaluate_recording, fitted_joints
+from handmotion.rendered import FULL, evaluate_recording, fitted_joints, flexion_r
 from handmotion.runtime import shared_data_root
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
@@ -105,8 +104,7 @@ def score(recs: list[dict], config, model, prior) -> dict[str, float]:
         return pooled_joint_metrics([pred[i] for i in idx], [gts[i] for i in idx], [masks[i] for i in idx])["PA-MPJPE"]
 
     def thumb_r(pred, masks):  # all tracks (flexion is the same in a mirror image)
-        corr = flexion_correlation(np.concatenate([flexion(p[m].numpy()) for p, m in zip(pred, masks)]),
-                                   np.concatenate([flexion(g[m].numpy()) for g, m in zip(gts, masks)]))
+        corr = flexion_r(pred, gts, masks)
         return corr["thumb"], float(np.mean([v for v in corr.values() if v is not None]))
 
     every = [torch.ones_like(m) for m in detected]

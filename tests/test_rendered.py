@@ -13,7 +13,7 @@ import torch
 from handmotion.hand import load_hand_model, mirror_hand_model
 from handmotion.motion import HandMotion
 from handmotion.motion.datasets.trajectories import LEAP_VALIDATION_RECORDINGS
-from handmotion.rendered import FLEXION_ROWS, QUICK, ROWS, _flexion_r, run_rendered
+from handmotion.rendered import FLEXION_ROWS, QUICK, ROWS, flexion_r, run_rendered
 
 
 @pytest.fixture(scope="module")
@@ -75,7 +75,7 @@ def test_flexion_r_scores_each_finger_against_the_rendered_motion():
     cases = {"same": gt, "mirrored": joints(bend, mirror_hand_model(model), mirror=True), "reversed": joints(1.3 - bend),
              "same where detected": wrong_after}
     for name, pred in cases.items():
-        r = _flexion_r([{"pred": {"fit": pred}, "gt": gt, "masks": {"detected": detected}}], "fit")
+        r = flexion_r([pred], [gt], [detected])
         assert set(r) == {"thumb", "index", "middle", "ring", "pinky"}
         if name == "reversed":  # flexion is not linear in the joint angle: nearly -1
             assert all(v < -0.99 for v in r.values()), r

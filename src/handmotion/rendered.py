@@ -153,14 +153,13 @@ def _targets(rows: dict[str, dict[str, float | None]]) -> list[dict[str, Any]]:
     return out
 
 
-def _flexion_r(recs: list[dict[str, Any]], estimate: str) -> dict[str, float | None]:
-    """Per finger, the Pearson r between the ``estimate``'s flexion and the rendered
-    motion's (``video_scores.flexion``, the video protocol's definition) over the detected
-    frames of every recording (a mirror image bends its fingers alike, so a hand fitted as
-    left counts too); None where either is constant."""
-    masks = [r["masks"]["detected"].numpy() for r in recs]
-    return flexion_correlation(np.concatenate([flexion(r["pred"][estimate].numpy()[m]) for r, m in zip(recs, masks)]),
-                               np.concatenate([flexion(r["gt"].numpy()[m]) for r, m in zip(recs, masks)]))
+def flexion_r(preds: list[torch.Tensor], gts: list[torch.Tensor], masks: list[torch.Tensor]) -> dict[str, float | None]:
+    """Per finger, the Pearson r between the flexion of (T_i, 21, 3) predicted and true
+    joints (``video_scores.flexion``, the video protocol's definition) over the frames of
+    the (T_i,) bool ``masks``, pooled over sequences (a mirror image bends its fingers
+    alike, so a hand fitted as left counts too); None where either is constant."""
+    return flexion_correlation(np.concatenate([flexion(p.numpy()[m.numpy()]) for p, m in zip(preds, masks)]),
+                               np.concatenate([flexion(g.numpy()[m.numpy()]) for g, m in zip(gts, masks)]))
 
 
 def _finite_or_none(metrics: dict[str, float]) -> dict[str, float | None]:
@@ -193,7 +192,8 @@ def run_rendered(settings: RenderedSettings = FULL, out_dir: str | Path | None =
         "what": "handmotion benchmark --protocol rendered (issue 12, protocol 3)", "version": __version__,
         "seed": seed, "settings": dataclasses.asdict(settings), "fps": PRIOR_FPS,
         "recordings": [r["info"] for r in recs], "rows": rows, "targets": _targets(rows),
-        "flexion_r": {label: _flexion_r(recs, estimate) for label, estimate in FLEXION_ROWS},
+        "flexion_r": {label: flexion_r([r["pred"][estimate] for r in recs], [r["gt"] for r in recs],
+                                       [r["masks"]["detected"] for r in recs]) for label, estimate in FLEXION_ROWS},
         "seconds": time.perf_counter() - t_start,
     }
     if out_dir is not None:

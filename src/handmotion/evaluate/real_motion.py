@@ -519,7 +519,7 @@ def run_real_motion(quick: bool = False, out_dir: str | Path | None = None, seed
         "seed": seed, "split": split, "settings": dataclasses.asdict(settings), "detector_sim": dataclasses.asdict(sim),
         "machine": f"{platform.machine()}, {torch.get_num_threads()} torch threads",
         "sequences": [{"name": s.name, "frames": int(s.gt_joints.shape[0]), "gap_frames": int(s.gap.sum())} for s in seqs],
-        "rows": rows, "targets": check_targets(rows), "still_hand_ra_acc": _finite({"v": still_hand_acceleration(seqs)})["v"],
+        "rows": rows, "targets": check_targets(rows), "still_hand_ra_acc": _finite({"still": still_hand_acceleration(seqs)})["still"],
         "units": {"PA-MPJPE": "mm", "PA-MPJPE gaps": "mm", "RA-ACC": "mm/frame^2", "flexion r": "Pearson r"},
     }
     report["seconds"] = time.perf_counter() - t0
