@@ -97,8 +97,8 @@ def main() -> None:
         fmt = lambda v: "  -  " if v is None or not math.isfinite(v) else f"{v:6.2f}"  # noqa: E731
         print(f"| {name} | {fmt(m['PA-MPJPE'])} | {fmt(m['PA-MPJPE gaps'])} | {fmt(m['RA-ACC'])} | {seconds:.0f} |", flush=True)
 
-    print("| variant | PA-MPJPE (mm) | in gaps (mm) | RA-ACC (mm/frame²) | s |\n| --- | ---: | ---: | ---: | ---: |")
     print(f"RA-ACC of a hand held still (the recorded motion's own acceleration): {rm.still_hand_acceleration(seqs):.2f}")
+    print("| variant | PA-MPJPE (mm) | in gaps (mm) | RA-ACC (mm/frame²) | s |\n| --- | ---: | ---: | ---: | ---: |")
     for row in ("landmarks", "interpolation", "per-frame", "ik-floor"):
         t0 = time.perf_counter()
         show(row, rm.evaluate_rows(seqs, [row], model)[row]["metrics"], time.perf_counter() - t0)

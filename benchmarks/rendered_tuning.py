@@ -103,7 +103,7 @@ def score(recs: list[dict], config, model, prior) -> dict[str, float]:
         idx = [i for i in range(len(recs)) if keep[i]]
         return pooled_joint_metrics([pred[i] for i in idx], [gts[i] for i in idx], [masks[i] for i in idx])["PA-MPJPE"]
 
-    def thumb_r(pred, masks):  # all tracks (flexion is the same in a mirror image)
+    def flexion_summary(pred, masks):  # (thumb r, five fingers' mean r); all tracks (a mirror image bends alike)
         corr = flexion_r(pred, gts, masks)
         return corr["thumb"], float(np.mean([v for v in corr.values() if v is not None]))
 
@@ -112,7 +112,7 @@ def score(recs: list[dict], config, model, prior) -> dict[str, float]:
     return {"fit right": pa(preds, every, r_only), "occluded right": pa(preds, occluded, r_only),
             "per-frame right": pa(inits, detected, r_only), "fit all": pa(preds, every, all_),
             "occluded all": pa(preds, occluded, all_), "per-frame all": pa(inits, detected, all_),
-            "flexion fit": thumb_r(preds, detected), "flexion per-frame": thumb_r(inits, detected)}
+            "flexion fit": flexion_summary(preds, detected), "flexion per-frame": flexion_summary(inits, detected)}
 
 
 def main() -> None:

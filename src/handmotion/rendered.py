@@ -49,6 +49,7 @@ from handmotion.evaluate.simulate import SimConfig, place_in_camera
 from handmotion.evaluate.tables import JOINT_COLUMNS, Column, markdown_table, write_results
 from handmotion.evaluate.video_scores import flexion, flexion_correlation
 from handmotion.hand import load_hand_model, mirror_hand_model
+from handmotion.hand.joints import FINGERS
 from handmotion.motion.datasets.trajectories import LEAP_VALIDATION_RECORDINGS, load_joint_trajectory, trajectory_to_motion
 from handmotion.pipeline import run
 from handmotion.runtime import SHARED_DATA_ENV, shared_data_root
@@ -217,12 +218,10 @@ def render_markdown(report: dict[str, Any]) -> str:
     for t in report["targets"]:
         lines.append(f"| {t['target']} | {fmt(t['value'])} | {fmt(t['threshold'])} | "
                      f"{ {True: 'yes', False: '**no**', None: 'n/a'}[t['reached']] } |")
-    fingers = list(next(iter(report["flexion_r"].values())))
     lines += ["", "Finger flexion against the rendered motion's, Pearson r over the detected frames (sum of the "
               "angles between consecutive bones, as the video protocol scores it against the detector):", "",
-              "| estimate | " + " | ".join(fingers) + " |", "| --- |" + " ---: |" * len(fingers)]
-    for label, corr in report["flexion_r"].items():
-        lines.append(f"| {label} | " + " | ".join(fmt(corr[f]) for f in fingers) + " |")
+              markdown_table([{"label": label, **corr} for label, corr in report["flexion_r"].items()],
+                             [Column(f, f) for f in FINGERS], label_header="estimate")]
     lines += ["", "| recording | track frames | detected | occluded frames | tracks | fitted side (truth: right) | "
               "per-frame PA-MPJPE (detected) | fitted PA-MPJPE | pipeline s |",
               "| --- | ---: | ---: | ---: | ---: | --- | ---: | ---: | ---: |"]

@@ -512,6 +512,7 @@ def run_real_motion(quick: bool = False, out_dir: str | Path | None = None, seed
     model = load_hand_model("openhand", side="right")
     seqs = real_sequences(shared_data_root(data_root) / "real_motion" / "leap", names, seed, sim, settings.max_seconds)
     rows = evaluate_rows(seqs, settings.rows, model, settings.fit_preset, priors, seed, progress)
+    still = still_hand_acceleration(seqs)
     report = {
         "what": "handmotion real-motion protocol (issue 12)",
         "command": f"handmotion benchmark --protocol real-motion{' --quick' if settings is QUICK else ''}"
@@ -519,7 +520,7 @@ def run_real_motion(quick: bool = False, out_dir: str | Path | None = None, seed
         "seed": seed, "split": split, "settings": dataclasses.asdict(settings), "detector_sim": dataclasses.asdict(sim),
         "machine": f"{platform.machine()}, {torch.get_num_threads()} torch threads",
         "sequences": [{"name": s.name, "frames": int(s.gt_joints.shape[0]), "gap_frames": int(s.gap.sum())} for s in seqs],
-        "rows": rows, "targets": check_targets(rows), "still_hand_ra_acc": _finite({"still": still_hand_acceleration(seqs)})["still"],
+        "rows": rows, "targets": check_targets(rows), "still_hand_ra_acc": still if math.isfinite(still) else None,
         "units": {"PA-MPJPE": "mm", "PA-MPJPE gaps": "mm", "RA-ACC": "mm/frame^2", "flexion r": "Pearson r"},
     }
     report["seconds"] = time.perf_counter() - t0
