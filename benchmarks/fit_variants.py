@@ -175,13 +175,28 @@ def init_ik_variants(base) -> dict:
     return out
 
 
+#: Stage-2 orientation data weights (the pull to the initial estimate's orientation; the
+#: default's 10) and orientation smoothness weights (the default's 1) the tuning scripts try.
+ORIENT_WEIGHTS = (3.0, 1.0, 0.0)
+ORIENT_SMOOTH_WEIGHTS = (3.0, 10.0)
+
+
+def orientation_variants(base) -> dict:
+    """``base`` with each of ``ORIENT_WEIGHTS`` as stage 2's orientation data weight and
+    each of ``ORIENT_SMOOTH_WEIGHTS`` as its orientation smoothness weight."""
+    out = {f"stage-2 orientation data weight {w:g}": replace_stage(base, "stage2", orient=w) for w in ORIENT_WEIGHTS}
+    out.update({f"stage-2 orientation smoothness {w:g}": replace_stage(base, "stage2", orient_smooth=w)
+                for w in ORIENT_SMOOTH_WEIGHTS})
+    return out
+
+
 def shared_variants(base) -> dict:
     """The families every tuning script runs on ``base``: the 2D weight by hand size, the
     root and the weak frames over gaps, the learning-rate schedule, the stage-2 prior
-    weight, the initial shape, the initial IK's warm sweeps."""
+    weight, the initial shape, the initial IK's warm sweeps, stage 2's orientation terms."""
     out: dict = {}
     for family in (kp2d_reference_variants, gap_root_variants, gap_anchor_variants, lr_schedule_variants,
-                   prior_weight_variants, init_shape_variants, init_ik_variants):
+                   prior_weight_variants, init_shape_variants, init_ik_variants, orientation_variants):
         out.update(family(base))
     return out
 
