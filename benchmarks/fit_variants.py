@@ -141,7 +141,7 @@ def lr_schedule_variants(base) -> dict:
 
 
 #: Stage-2 prior weights the tuning scripts try (3: the default's).
-PRIOR_WEIGHTS = (1.0, 10.0)
+PRIOR_WEIGHTS = (1.0, 10.0, 30.0, 100.0)
 
 
 def prior_weight_variants(base) -> dict:
