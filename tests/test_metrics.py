@@ -9,6 +9,7 @@ import pytest
 import torch
 
 from handmotion.evaluate import evaluate_motion, f_score, mpjpe, pa_mpjpe, pa_mpvpe, ra_acc, ra_mpjpe
+from handmotion.evaluate.metrics import finite_or_none
 from handmotion.geometry import apply_similarity, axis_angle_to_rotmat, similarity_align
 
 F64 = torch.float64
@@ -362,3 +363,9 @@ def test_metrics_of_known_noise_on_real_leap_tracks(shared_data):
     assert pooled["RA-MPJPE"] == pytest.approx(math.sqrt(2.0) * chi_mean_mm * 20 / 21, rel=0.02)
     assert pooled["RA-ACC"] == pytest.approx(math.sqrt(12.0) * chi_mean_mm * 20 / 21, rel=0.02)
     assert pooled["PA-MPJPE"] < pooled["MPJPE"]
+
+
+def test_finite_or_none_keeps_finite_floats_for_json():
+    out = finite_or_none({"a": 1.5, "b": float("nan"), "c": np.float64(2.0), "d": math.inf, "e": None})
+    assert out == {"a": 1.5, "b": None, "c": 2.0, "d": None, "e": None}
+    assert type(out["c"]) is float

@@ -44,6 +44,7 @@ from handmotion import __version__
 from handmotion.constants import EVAL_SEED_BASE, PRIOR_FPS
 from handmotion.demo import IMAGE_SIZE, render_demo_video
 from handmotion.evaluate.protocols import crop_trajectory
+from handmotion.evaluate.metrics import finite_or_none
 from handmotion.evaluate.rows import pooled_joint_metrics
 from handmotion.evaluate.simulate import SimConfig, place_in_camera
 from handmotion.evaluate.tables import JOINT_COLUMNS, Column, markdown_table, write_results
@@ -163,10 +164,6 @@ def flexion_r(preds: list[torch.Tensor], gts: list[torch.Tensor], masks: list[to
                                np.concatenate([flexion(g.numpy()[m.numpy()]) for g, m in zip(gts, masks)]))
 
 
-def _finite_or_none(metrics: dict[str, float]) -> dict[str, float | None]:
-    return {k: (float(v) if np.isfinite(v) else None) for k, v in metrics.items()}
-
-
 def run_rendered(settings: RenderedSettings = FULL, out_dir: str | Path | None = None, seed: int = 0,
                  data_root: str | Path | None = None, progress: bool = True) -> dict[str, Any]:
     """Run protocol 3 and (with ``out_dir``) write ``rendered.md`` and ``rendered.json``.
@@ -182,11 +179,11 @@ def run_rendered(settings: RenderedSettings = FULL, out_dir: str | Path | None =
             for k, n in enumerate(names)]
     for r in recs:  # per recording: where the pooled numbers come from
         for key, estimate, frames in (("per_frame_pa_mpjpe", "init", "detected"), ("fitted_pa_mpjpe", "fit", "all")):
-            r["info"][key] = _finite_or_none(pooled_joint_metrics([r["pred"][estimate]], [r["gt"]],
+            r["info"][key] = finite_or_none(pooled_joint_metrics([r["pred"][estimate]], [r["gt"]],
                                                                   [r["masks"][frames]]))["PA-MPJPE"]
     rows = {}
     for label, estimate, frames in ROWS:
-        rows[label] = _finite_or_none(pooled_joint_metrics([r["pred"][estimate] for r in recs], [r["gt"] for r in recs],
+        rows[label] = finite_or_none(pooled_joint_metrics([r["pred"][estimate] for r in recs], [r["gt"] for r in recs],
                                                           [r["masks"][frames] for r in recs]))
         rows[label]["frames"] = int(sum(int(r["masks"][frames].sum()) for r in recs))
     report = {

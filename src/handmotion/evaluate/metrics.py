@@ -301,3 +301,9 @@ def evaluate_motion(
         results["F@5"] = _masked_mean(f5, valid_v[..., 0], None)
         results["F@15"] = _masked_mean(f15, valid_v[..., 0], None)
     return {key: float(value) for key, value in results.items()}
+
+
+def finite_or_none(metrics: dict[str, float]) -> dict[str, float | None]:
+    """``metrics`` for JSON: each finite float as a Python float, NaN, inf and anything
+    that is not a float (no entry evaluated, e.g. no gap) as None; units unchanged."""
+    return {k: (float(v) if isinstance(v, float) and math.isfinite(v) else None) for k, v in metrics.items()}

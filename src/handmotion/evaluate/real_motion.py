@@ -45,7 +45,7 @@ import numpy as np
 import torch
 
 from handmotion.constants import EVAL_SEED_BASE, MAX_GAP_S, PRIOR_FPS
-from handmotion.evaluate.metrics import evaluate_motion
+from handmotion.evaluate.metrics import evaluate_motion, finite_or_none
 from handmotion.evaluate.protocols import RECORDED_ROOT
 from handmotion.geometry.camera import default_intrinsics, project_points
 from handmotion.geometry.rotations import axis_angle_to_rotmat
@@ -357,11 +357,6 @@ def _metrics(preds: list[torch.Tensor], seqs: Sequence[RealSequence], masks: lis
     return out
 
 
-def _finite(metrics: dict[str, float]) -> dict[str, float | None]:
-    """NaN (no entry evaluated, e.g. no gap) becomes None, for JSON."""
-    return {k: v if math.isfinite(v) else None for k, v in metrics.items()}
-
-
 def evaluate_rows(seqs: Sequence[RealSequence], rows: Sequence[str], model, preset: str = "default",
                   priors: dict[str, Any] | None = None, seed: int = 0, progress: bool = False) -> dict[str, dict[str, Any]]:
     """Every row on every track, metrics pooled over the tracks' evaluated entries.
@@ -393,9 +388,9 @@ def evaluate_rows(seqs: Sequence[RealSequence], rows: Sequence[str], model, pres
             masks.append(mask)
             seconds += dt
             per_sequence.append({"sequence": s.name, "seconds": dt, "frames": int(mask.sum()),
-                                 **_finite(_metrics([joints], [s], [mask])), "stages": info.get("stages", {})})
+                                 **finite_or_none(_metrics([joints], [s], [mask])), "stages": info.get("stages", {})})
             bar.update(1)
-        out[row] = {"label": labels[row], "metrics": _finite(_metrics(preds, seqs, masks)), "per_sequence": per_sequence,
+        out[row] = {"label": labels[row], "metrics": finite_or_none(_metrics(preds, seqs, masks)), "per_sequence": per_sequence,
                     "seconds": seconds}
     bar.close()
     return out

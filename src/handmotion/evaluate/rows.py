@@ -12,7 +12,6 @@ F-scores over 2,876 openhand vertices cost ~0.3 s per frame on one CPU core.
 
 from __future__ import annotations
 
-import math
 import os
 import time
 import logging
@@ -21,7 +20,7 @@ from typing import Any, Sequence
 import torch
 from tqdm.auto import tqdm
 
-from handmotion.evaluate.metrics import WRIST, evaluate_motion
+from handmotion.evaluate.metrics import WRIST, evaluate_motion, finite_or_none
 from handmotion.evaluate.protocols import EvalSequence
 from handmotion.fit.config import FitConfig, preset
 from handmotion.fit.methods import get_method
@@ -91,10 +90,6 @@ def _vertices_at(motion, model, frames: torch.Tensor) -> torch.Tensor:
         ).vertices.to(torch.float64)
 
 
-def _finite(values: dict[str, float]) -> dict[str, float | None]:
-    return {k: (v if isinstance(v, float) and math.isfinite(v) else None) for k, v in values.items()}
-
-
 def evaluate_rows(
     sequences: Sequence[EvalSequence], models: dict[str, Any], configs: dict[str, FitConfig],
     priors: dict[str, Any], skipped: dict[str, str], vertex_stride: int = 30, progress: bool = True,
@@ -139,7 +134,7 @@ def evaluate_rows(
             metrics = evaluate_motion(joints, seq.gt_joints, mask=mask, joint_mask=seq.gt_joint_mask)
             for key, value in (("pred", joints), ("gt", seq.gt_joints), ("mask", mask), ("jmask", seq.gt_joint_mask)):
                 acc[key].append(value)
-            entry = {"sequence": seq.name, "seconds": dt, "evaluated_frames": int(mask.sum()), **_finite(metrics)}
+            entry = {"sequence": seq.name, "seconds": dt, "evaluated_frames": int(mask.sum()), **finite_or_none(metrics)}
             if seq.gt_motion is not None:
                 frames = torch.arange(0, joints.shape[0], vertex_stride)
                 acc["pv"].append(_vertices_at(result.motion, model, frames))
@@ -149,7 +144,7 @@ def evaluate_rows(
                 e = extra_acc.setdefault(name, {"pred": [], "gt": [], "mask": [], "jmask": [], "root": root})
                 for key, value in (("pred", joints), ("gt", gt), ("mask", mask), ("jmask", jm)):
                     e[key].append(value)
-                entry[f"vs {name}"] = _finite(evaluate_motion(joints, gt, mask=mask, joint_mask=jm, root=root))
+                entry[f"vs {name}"] = finite_or_none(evaluate_motion(joints, gt, mask=mask, joint_mask=jm, root=root))
             entry["stages"] = {s.name: {k: v for k, v in s.final.items()} for s in result.stages}
             per_sequence.append(entry)
             bar.update(1)
@@ -161,10 +156,10 @@ def evaluate_rows(
             vertex = evaluate_motion(pj, pj, pv, gv, mask=vm)
             metrics.update({k: vertex[k] for k in ("PA-MPVPE", "F@5", "F@15")})
         extra = {
-            name: _finite(pooled_joint_metrics(e["pred"], e["gt"], e["mask"], e["jmask"], root=e["root"]))
+            name: finite_or_none(pooled_joint_metrics(e["pred"], e["gt"], e["mask"], e["jmask"], root=e["root"]))
             for name, e in extra_acc.items()
         }
-        out[method] = {"label": record.label, "metrics": _finite(metrics), "extra": extra,
+        out[method] = {"label": record.label, "metrics": finite_or_none(metrics), "extra": extra,
                        "per_sequence": per_sequence, "seconds": seconds}
     bar.close()
     return out
