@@ -190,13 +190,31 @@ def orientation_variants(base) -> dict:
     return out
 
 
+#: Stage-2 acceleration weights the tuning scripts try (the default's: none): of the hand's
+#: orientation (rad^2/s^4) and of the pose residual (rad^2/s^4, summed over joints).
+ORIENT_ACCEL_WEIGHTS = (3e-4, 1e-3, 3e-3, 1e-2)
+RESIDUAL_ACCEL_WEIGHTS = (3e-3, 1e-2, 3e-2, 1e-1)
+
+
+def acceleration_variants(base) -> dict:
+    """``base`` with each of ``ORIENT_ACCEL_WEIGHTS`` as stage 2's orientation acceleration
+    weight and each of ``RESIDUAL_ACCEL_WEIGHTS`` as its pose residual's."""
+    out = {f"stage-2 orientation acceleration {w:g}": replace_stage(base, "stage2", orient_accel=w)
+           for w in ORIENT_ACCEL_WEIGHTS}
+    out.update({f"stage-2 residual acceleration {w:g}": replace_stage(base, "stage2", residual_accel=w)
+                for w in RESIDUAL_ACCEL_WEIGHTS})
+    return out
+
+
 def shared_variants(base) -> dict:
     """The families every tuning script runs on ``base``: the 2D weight by hand size, the
     root and the weak frames over gaps, the learning-rate schedule, the stage-2 prior
-    weight, the initial shape, the initial IK's warm sweeps, stage 2's orientation terms."""
+    weight, the initial shape, the initial IK's warm sweeps, stage 2's orientation terms, its
+    acceleration terms."""
     out: dict = {}
     for family in (kp2d_reference_variants, gap_root_variants, gap_anchor_variants, lr_schedule_variants,
-                   prior_weight_variants, init_shape_variants, init_ik_variants, orientation_variants):
+                   prior_weight_variants, init_shape_variants, init_ik_variants, orientation_variants,
+                   acceleration_variants):
         out.update(family(base))
     return out
 

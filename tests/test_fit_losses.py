@@ -88,6 +88,40 @@ def test_translation_acceleration_is_free_at_constant_velocity():
     assert float(losses.translation_acceleration_loss(t_jit[:2], rate=30.0)) == 0.0
 
 
+def test_rotation_acceleration_is_free_at_constant_angular_velocity():
+    # a hand turning at a constant 3 rad/s about a tilted axis from a tilted start: no cost,
+    # on a regular and an irregular time base
+    times = torch.tensor([0.0, 0.05, 0.12, 0.15, 0.25], dtype=torch.float64)
+    axis = torch.tensor([1.0, 2.0, -0.5], dtype=torch.float64)
+    axis = axis / axis.norm()
+    start = axis_angle_to_rotmat(torch.tensor([0.3, -1.2, 0.4], dtype=torch.float64))
+    R = axis_angle_to_rotmat(3.0 * times[:, None] * axis) @ start
+    assert float(losses.rotation_acceleration_loss(R, rate=1.0 / torch.diff(times))) < 1e-9  # 0.5 (4.5e-5 rad/s^2)^2
+    R_reg = axis_angle_to_rotmat(0.1 * torch.arange(6, dtype=torch.float64)[:, None] * axis) @ start
+    assert float(losses.rotation_acceleration_loss(R_reg, rate=30.0)) < 1e-12
+
+
+def test_rotation_acceleration_value():
+    # theta_t = alpha (t / fps)^2 / 2 about z: the steps' angles grow by alpha / fps^2 per
+    # frame, so the angular acceleration is alpha
+    fps, alpha = 30.0, 20.0
+    t = torch.arange(8, dtype=torch.float64) / fps
+    aa = torch.zeros(8, 3, dtype=torch.float64)
+    aa[:, 2] = 0.5 * alpha * t**2
+    value = float(losses.rotation_acceleration_loss(axis_angle_to_rotmat(aa), rate=fps))
+    assert math.isclose(value, 0.5 * alpha**2, rel_tol=1e-6)
+    # per-pair rates equal to the frame rate give the same number; a turn that stops costs
+    assert math.isclose(float(losses.rotation_acceleration_loss(axis_angle_to_rotmat(aa), rate=torch.full((7,), fps))),
+                        value, rel_tol=1e-12)
+    # one frame turned by 0.01 rad about x: its velocity changes 0.01 fps, -0.02 fps, 0.01 fps per step
+    jit = torch.zeros(5, 3, dtype=torch.float64)
+    jit[2, 0] = 0.01
+    expected = 0.5 * (0.01 * fps**2) ** 2 * (1 + 4 + 1) / 3
+    assert math.isclose(float(losses.rotation_acceleration_loss(axis_angle_to_rotmat(jit), rate=fps)), expected,
+                        rel_tol=1e-6)
+    assert float(losses.rotation_acceleration_loss(axis_angle_to_rotmat(jit[:2]), rate=fps)) == 0.0
+
+
 def test_shape_prior():
     assert float(losses.shape_prior_loss(torch.tensor([3.0, 4.0] + [0.0] * 8))) == 25.0
 

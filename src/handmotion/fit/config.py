@@ -83,6 +83,7 @@ class LossWeights:
     transl: float = 0.0  # lambda_tr: squared distance to the initial translation (m^2)
     shape: float = 0.0  # lambda_beta: |betas|^2
     orient_smooth: float = 0.0  # lambda_os: (fps * geodesic(R_t+1, R_t))^2 / 2
+    orient_accel: float = 0.0  # |change of the frame-to-frame rotation over the time steps|^2 / 2 (rad^2/s^4); not in the paper
     transl_smooth: float = 0.0  # lambda_ts: (fps * |tau_t+1 - tau_t|)^2 / 2 (m^2/s^2)
     transl_accel: float = 0.0  # |second difference of tau over the time steps|^2 / 2 (m^2/s^4); not in the paper
     kp2d: float = 0.0  # lambda_2D: confidence-weighted Geman-McClure of the reprojection error (px^2)
@@ -91,6 +92,7 @@ class LossWeights:
     landmarks3d: float = 0.0  # lambda_3D: confidence-weighted Geman-McClure of the centroid-relative 3D landmark error (m^2)
     residual: float = 0.0  # |per-frame pose residual on the decoded pose|^2 summed over the 15 joints (rad^2); not in the paper
     residual_smooth: float = 0.0  # (rate * |r_t+1 - r_t|)^2 / 2 of that residual, summed over joints (rad^2/s^2); not in the paper
+    residual_accel: float = 0.0  # |second difference of that residual over the time steps|^2 / 2, summed over joints (rad^2/s^4); not in the paper
 
 
 @dataclass(frozen=True)

@@ -81,6 +81,15 @@ def _per_step(rate: float | torch.Tensor, like: torch.Tensor) -> float | torch.T
     return rate
 
 
+def _change_per_time(vel: torch.Tensor, rate: float | torch.Tensor) -> torch.Tensor:
+    """(T-2, ...) change of the (T-1, ...) per-step velocities ``vel`` over the mean of
+    the two steps' durations; ``rate`` as ``_per_step`` returns it."""
+    if isinstance(rate, torch.Tensor):
+        dt = 1.0 / rate
+        return (vel[1:] - vel[:-1]) / (0.5 * (dt[1:] + dt[:-1]))
+    return (vel[1:] - vel[:-1]) * rate
+
+
 def rotation_smoothness_loss(rotmat: torch.Tensor, rate: float | torch.Tensor) -> torch.Tensor:
     """L_os: mean over consecutive frames of ``(rate * geodesic(R_t+1, R_t))^2 / 2`` for
     (T, ..., 3, 3) rotations (rad^2/s^2; the extra dims are averaged too). ``rate``: the
@@ -90,6 +99,30 @@ def rotation_smoothness_loss(rotmat: torch.Tensor, rate: float | torch.Tensor) -
     d = geodesic_distance(rotmat[1:], rotmat[:-1])
     d = d * _per_step(rate, d)
     return 0.5 * (d**2).mean()
+
+
+#: Taylor coefficients of asin(x) / x in x^2 (``rotation_acceleration_loss``).
+_ASIN_OVER_X = (1.0, 1.0 / 6.0, 3.0 / 40.0, 5.0 / 112.0, 35.0 / 1152.0)
+
+
+def rotation_acceleration_loss(rotmat: torch.Tensor, rate: float | torch.Tensor) -> torch.Tensor:
+    """Mean over the interior frames of ``|alpha_t|^2 / 2`` for (T, 3, 3) rotations
+    (rad^2/s^4): ``alpha_t`` the change of the body-frame angular velocity over the local
+    time steps (rad/s^2), a step's velocity being the rotation vector of ``R_t^T R_t+1``
+    over its time step (from the skew part ``sin(theta) * axis`` times a series of
+    asin(x) / x in x^2, smooth everywhere and exact to 1e-5 below 0.5 rad per step);
+    ``rate`` as in ``rotation_smoothness_loss``. Zero for rotation at constant angular
+    velocity, so it removes frame-to-frame jitter without holding back a turning hand."""
+    if rotmat.shape[0] < 3:
+        return rotmat.sum() * 0.0
+    step = rotmat[:-1].transpose(-1, -2) @ rotmat[1:]  # (T-1, 3, 3) R_t^T R_t+1
+    sine_axis = 0.5 * torch.stack([step[:, 2, 1] - step[:, 1, 2], step[:, 0, 2] - step[:, 2, 0],
+                                   step[:, 1, 0] - step[:, 0, 1]], dim=-1)  # (T-1, 3)
+    x2 = (sine_axis**2).sum(-1, keepdim=True)
+    angle_over_sine = sum(c * x2**n for n, c in enumerate(_ASIN_OVER_X))
+    r = _per_step(rate, sine_axis)
+    vel = sine_axis * angle_over_sine * r
+    return 0.5 * (_change_per_time(vel, r) ** 2).sum(-1).mean()
 
 
 def translation_smoothness_loss(transl: torch.Tensor, rate: float | torch.Tensor) -> torch.Tensor:
@@ -111,12 +144,7 @@ def translation_acceleration_loss(transl: torch.Tensor, rate: float | torch.Tens
     step = transl[1:] - transl[:-1]
     r = _per_step(rate, step)
     vel = step * r
-    if isinstance(r, torch.Tensor):
-        dt = 1.0 / r
-        acc = (vel[1:] - vel[:-1]) / (0.5 * (dt[1:] + dt[:-1]))
-    else:
-        acc = (vel[1:] - vel[:-1]) * r
-    return 0.5 * (acc**2).sum(-1).mean()
+    return 0.5 * (_change_per_time(vel, r) ** 2).sum(-1).mean()
 
 
 def landmark3d_loss(

@@ -93,7 +93,7 @@ def without_residual(stage):
     """``stage`` (a ``StageConfig``) without the pose residual: neither the variable nor its
     weights (``residual``, ``residual_smooth``)."""
     return dataclasses.replace(stage, variables=tuple(v for v in stage.variables if v != "pose_residual"),
-                               weights=dataclasses.replace(stage.weights, residual=0.0, residual_smooth=0.0))
+                               weights=dataclasses.replace(stage.weights, residual=0.0, residual_smooth=0.0, residual_accel=0.0))
 
 
 def apply_method(stages: tuple, method: Method) -> tuple:

@@ -230,6 +230,8 @@ class _Problem:
             out["shape"] = losses.shape_prior_loss(betas - self.betas_centre)
         if w.orient_smooth:
             out["orient_smooth"] = losses.rotation_smoothness_loss(orient, self.rate)
+        if w.orient_accel:
+            out["orient_accel"] = losses.rotation_acceleration_loss(orient, self.rate)
         if w.transl_smooth:
             out["transl_smooth"] = losses.translation_smoothness_loss(transl, self.rate)
         if w.transl_accel:
@@ -242,6 +244,8 @@ class _Problem:
                 out["residual"] = losses.pose_residual_loss(r)
             if w.residual_smooth:
                 out["residual_smooth"] = losses.translation_smoothness_loss(r.reshape(r.shape[0], -1), self.rate)
+            if w.residual_accel:
+                out["residual_accel"] = losses.translation_acceleration_loss(r.reshape(r.shape[0], -1), self.rate)
         if w.pose_smooth and "latent" in stage.variables:
             out["pose_smooth"] = losses.rotation_smoothness_loss(pose, self.rate)
         return out
