@@ -53,7 +53,9 @@ usual is SLERP between the stronger frames either side, as over a gap
 (``DEFAULT_GAP_ANCHOR_FRACTION``); and (issue 12) the initialisation from a detector's
 landmarks takes the shape from noise-corrected bone lengths (``DEFAULT_INIT_SHAPE_SD_M``)
 and restarts every frame of its IK from the neighbours' solutions either side
-(``DEFAULT_INIT_IK_SWEEPS``).
+(``DEFAULT_INIT_IK_SWEEPS``); and (issue 12) stage 2 penalises the acceleration of the
+hand's orientation and of the pose residual (``DEFAULT_ORIENT_ACCEL_WEIGHT``,
+``DEFAULT_RESIDUAL_ACCEL_WEIGHT``), which removes the fit's frame-to-frame jitter.
 Iterations 100 + 150: as accurate as 150 + 250 and 400 + 400 on the measured sequences, and
 inside the 10 s budget for 300 frames (docs/fitting.md).
 
@@ -284,6 +286,18 @@ DEFAULT_LANDMARKS3D_WEIGHT = 1e5
 #: (``benchmarks/rendered_tuning.py``, ``video_tuning.py``, ``real_motion_diagnostics.py``).
 DEFAULT_RESIDUAL_WEIGHT = 10.0
 DEFAULT_RESIDUAL_SMOOTH_WEIGHT = 3.0
+#: Stage 2's acceleration terms in ``default`` and ``fast`` (issue 12; not in the paper):
+#: the hand's orientation (``orient_accel``, the change of its body-frame angular velocity,
+#: rad^2/s^4) and the pose residual's (``residual_accel``, rad^2/s^4 summed over joints).
+#: The velocity terms leave a jitter at the frame rate in the fit of noisy landmarks that
+#: a 0.5-frame Gaussian on the output removes without moving PA-MPJPE (real-motion training
+#: split: RA-ACC 2.30 -> 2.18 mm/frame²); an acceleration term is zero at constant
+#: velocity, so it costs a moving hand nothing. Chosen on the three tuning splits against
+#: orientation 3e-4 to 1e-2 and residual 3e-3 to 0.1 alone (docs/benchmarks.md, "Stage 2's
+#: acceleration terms"). Frames without evidence keep SLERP of the orientation
+#: (``solve_gap_root``), the minimiser of the velocity term there.
+DEFAULT_ORIENT_ACCEL_WEIGHT = 1e-3
+DEFAULT_RESIDUAL_ACCEL_WEIGHT = 3e-3
 
 
 #: Weight of the translation's acceleration term in both stages of ``default`` and
@@ -350,7 +364,9 @@ def default_stages(iterations: tuple[int, int] = DEFAULT_ITERATIONS) -> tuple[St
                                                          transl_accel=DEFAULT_TRANSL_ACCEL_WEIGHT,
                                                          landmarks3d=DEFAULT_LANDMARKS3D_WEIGHT,
                                                          residual=DEFAULT_RESIDUAL_WEIGHT,
-                                                         residual_smooth=DEFAULT_RESIDUAL_SMOOTH_WEIGHT))
+                                                         residual_smooth=DEFAULT_RESIDUAL_SMOOTH_WEIGHT,
+                                                         orient_accel=DEFAULT_ORIENT_ACCEL_WEIGHT,
+                                                         residual_accel=DEFAULT_RESIDUAL_ACCEL_WEIGHT))
     return s1, s2
 
 

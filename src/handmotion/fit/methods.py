@@ -91,7 +91,7 @@ def get_method(name: str) -> Method:
 
 def without_residual(stage):
     """``stage`` (a ``StageConfig``) without the pose residual: neither the variable nor its
-    weights (``residual``, ``residual_smooth``)."""
+    weights (``residual``, ``residual_smooth``, ``residual_accel``)."""
     return dataclasses.replace(stage, variables=tuple(v for v in stage.variables if v != "pose_residual"),
                                weights=dataclasses.replace(stage.weights, residual=0.0, residual_smooth=0.0, residual_accel=0.0))
 
