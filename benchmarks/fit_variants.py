@@ -190,28 +190,23 @@ def orientation_variants(base) -> dict:
     return out
 
 
-#: Stage-2 acceleration weights the tuning scripts try (the default's:
-#: ``DEFAULT_ORIENT_ACCEL_WEIGHT`` and ``DEFAULT_RESIDUAL_ACCEL_WEIGHT``): of the hand's
+#: Stage-2 acceleration weights the tuning scripts try, each term alone (the default has
+#: both: ``DEFAULT_ORIENT_ACCEL_WEIGHT`` and ``DEFAULT_RESIDUAL_ACCEL_WEIGHT``): of the hand's
 #: orientation (rad^2/s^4) and of the pose residual (rad^2/s^4, summed over joints).
 ORIENT_ACCEL_WEIGHTS = (3e-4, 1e-3, 3e-3, 1e-2)
 RESIDUAL_ACCEL_WEIGHTS = (3e-3, 1e-2, 3e-2, 1e-1)
-#: The pair of the two tried together (each the best of its row on the real-motion training split).
-ACCEL_PAIR = (1e-3, 3e-3)
 
 
 def acceleration_variants(base) -> dict:
-    """``base`` with each of ``ORIENT_ACCEL_WEIGHTS`` as stage 2's orientation acceleration
-    weight (the pose residual's at the default), each of ``RESIDUAL_ACCEL_WEIGHTS`` as its
-    pose residual's (the orientation's at the default), ``ACCEL_PAIR``, and neither term."""
+    """``base`` without stage 2's acceleration terms, and with each of
+    ``ORIENT_ACCEL_WEIGHTS`` as its orientation's alone and each of
+    ``RESIDUAL_ACCEL_WEIGHTS`` as its pose residual's alone."""
     out = {"stage-2 without acceleration terms (the default before)": replace_stage(
         base, "stage2", orient_accel=0.0, residual_accel=0.0)}
-    out.update({f"stage-2 orientation acceleration {w:g}": replace_stage(base, "stage2", orient_accel=w)
-                for w in ORIENT_ACCEL_WEIGHTS})
-    out.update({f"stage-2 residual acceleration {w:g}": replace_stage(base, "stage2", residual_accel=w)
-                for w in RESIDUAL_ACCEL_WEIGHTS})
-    o, r = ACCEL_PAIR
-    out[f"stage-2 orientation acceleration {o:g} and residual acceleration {r:g}"] = replace_stage(
-        base, "stage2", orient_accel=o, residual_accel=r)
+    out.update({f"stage-2 orientation acceleration {w:g} alone": replace_stage(
+        base, "stage2", orient_accel=w, residual_accel=0.0) for w in ORIENT_ACCEL_WEIGHTS})
+    out.update({f"stage-2 residual acceleration {w:g} alone": replace_stage(
+        base, "stage2", orient_accel=0.0, residual_accel=w) for w in RESIDUAL_ACCEL_WEIGHTS})
     return out
 
 
