@@ -289,10 +289,9 @@ DEFAULT_RESIDUAL_SMOOTH_WEIGHT = 3.0
 #: Stage 2's acceleration terms in ``default`` and ``fast`` (issue 12; not in the paper):
 #: the hand's orientation (``orient_accel``, the change of its body-frame angular velocity,
 #: rad^2/s^4) and the pose residual's (``residual_accel``, rad^2/s^4 summed over joints).
-#: The velocity terms leave a jitter at the frame rate in the fit of noisy landmarks that
-#: a 0.5-frame Gaussian on the output removes without moving PA-MPJPE (real-motion training
-#: split: RA-ACC 2.30 -> 2.18 mm/frame²); an acceleration term is zero at constant
-#: velocity, so it costs a moving hand nothing. Chosen on the three tuning splits against
+#: The velocity terms alone leave a frame-to-frame jitter in the fit of noisy landmarks;
+#: an acceleration term is zero at constant velocity, so it suppresses that jitter at
+#: little cost to a moving hand. Chosen on the three tuning splits against
 #: orientation 3e-4 to 1e-2 and residual 3e-3 to 0.1 alone (docs/benchmarks.md, "Stage 2's
 #: acceleration terms"). Frames without evidence keep SLERP of the orientation
 #: (``solve_gap_root``), the minimiser of the velocity term there.
