@@ -11,9 +11,10 @@ import torch
 
 from handmotion.evaluate.metrics import evaluate_motion
 from handmotion.evaluate.simulate import SimConfig, simulate
-from handmotion.fit import fit, mirror_observations, preset
+from handmotion.fit import fit, losses, mirror_observations, preset
 from handmotion.fit.config import FitConfig, paper_stages
 from handmotion.fit.init import initialize
+from handmotion.geometry.rotations import axis_angle_to_rotmat
 from handmotion.hand import load_hand_model, mirror_points
 from handmotion.motion.synth import generate_motion
 
@@ -84,6 +85,23 @@ def test_translation_acceleration_term_removes_jitter_not_motion(sim, model):
     assert ratio < 0.6, ratio  # 0.32 measured
     err = {k: float((v - truth).norm(dim=-1).mean()) for k, v in fitted.items()}
     assert err["on"] < 0.9 * err["off"], err  # 33 mm against 45 measured
+
+
+def test_orientation_acceleration_term_removes_jitter_not_accuracy(sim, model):
+    """Stage 2's orientation acceleration term (fit/config.py, DEFAULT_ORIENT_ACCEL_WEIGHT)
+    takes frame-to-frame jitter out of the fitted hand's orientation and joints, at the
+    same PA-MPJPE (2D evidence: the pose residual does not run)."""
+    on = preset("fast")
+    assert on.stages[-1].weights.orient_accel > 0
+    off = dataclasses.replace(on, stages=tuple(
+        dataclasses.replace(s, weights=dataclasses.replace(s.weights, orient_accel=0.0)) for s in on.stages))
+    motions = {name: fit(sim.observations, config=cfg, model=model).motion for name, cfg in (("on", on), ("off", off))}
+    metrics = {k: evaluate_motion(m.joints(model).double(), sim.joints_cam) for k, m in motions.items()}
+    jitter = {k: float(losses.rotation_acceleration_loss(axis_angle_to_rotmat(m.global_orient.double()), 30.0))
+              for k, m in motions.items()}
+    assert jitter["on"] < 0.75 * jitter["off"], jitter  # 0.59 measured
+    assert metrics["on"]["RA-ACC"] < 0.9 * metrics["off"]["RA-ACC"], metrics  # 1.96 against 2.41 mm/frame²
+    assert metrics["on"]["PA-MPJPE"] < 1.02 * metrics["off"]["PA-MPJPE"], metrics  # 1.99 against 2.00 mm
 
 
 def test_stage1_improves_smoothness_and_keeps_pose(sim, model):
