@@ -85,7 +85,7 @@ class LossWeights:
     transl: float = 0.0  # lambda_tr: squared distance to the initial translation (m^2)
     shape: float = 0.0  # lambda_beta: |betas|^2
     orient_smooth: float = 0.0  # lambda_os: (fps * geodesic(R_t+1, R_t))^2 / 2
-    orient_accel: float = 0.0  # |change of the frame-to-frame rotation over the time steps|^2 / 2 (rad^2/s^4); not in the paper
+    orient_accel: float = 0.0  # |change of the body-frame angular velocity over the time steps|^2 / 2 (rad^2/s^4); not in the paper
     transl_smooth: float = 0.0  # lambda_ts: (fps * |tau_t+1 - tau_t|)^2 / 2 (m^2/s^2)
     transl_accel: float = 0.0  # |second difference of tau over the time steps|^2 / 2 (m^2/s^4); not in the paper
     kp2d: float = 0.0  # lambda_2D: confidence-weighted Geman-McClure of the reprojection error (px^2)

@@ -11,7 +11,7 @@ from __future__ import annotations
 import torch
 
 from handmotion.geometry.camera import project_points
-from handmotion.geometry.rotations import geodesic_distance
+from handmotion.geometry.rotations import geodesic_distance, sine_axis
 
 
 def _masked_mean(values: torch.Tensor, mask: torch.Tensor | None) -> torch.Tensor:
@@ -115,13 +115,11 @@ def rotation_acceleration_loss(rotmat: torch.Tensor, rate: float | torch.Tensor)
     velocity, so it removes frame-to-frame jitter without holding back a turning hand."""
     if rotmat.shape[0] < 3:
         return rotmat.sum() * 0.0
-    step = rotmat[:-1].transpose(-1, -2) @ rotmat[1:]  # (T-1, 3, 3) R_t^T R_t+1
-    sine_axis = 0.5 * torch.stack([step[:, 2, 1] - step[:, 1, 2], step[:, 0, 2] - step[:, 2, 0],
-                                   step[:, 1, 0] - step[:, 0, 1]], dim=-1)  # (T-1, 3)
-    x2 = (sine_axis**2).sum(-1, keepdim=True)
+    sin_axis = sine_axis(rotmat[:-1].transpose(-1, -2) @ rotmat[1:])  # (T-1, 3) of R_t^T R_t+1
+    x2 = (sin_axis**2).sum(-1, keepdim=True)
     angle_over_sine = sum(c * x2**n for n, c in enumerate(_ASIN_OVER_X))
-    r = _per_step(rate, sine_axis)
-    vel = sine_axis * angle_over_sine * r
+    r = _per_step(rate, sin_axis)
+    vel = sin_axis * angle_over_sine * r
     return 0.5 * (_change_per_time(vel, r) ** 2).sum(-1).mean()
 
 

@@ -84,9 +84,13 @@ def geodesic_distance(rotmat_a: torch.Tensor, rotmat_b: torch.Tensor) -> torch.T
     check_shape(rotmat_b, ("...", 3, 3), "rotmat_b")
     rel = rotmat_a.transpose(-1, -2) @ rotmat_b
     cos = (rel[..., 0, 0] + rel[..., 1, 1] + rel[..., 2, 2] - 1.0) * 0.5
-    skew = torch.stack(
-        [rel[..., 2, 1] - rel[..., 1, 2], rel[..., 0, 2] - rel[..., 2, 0], rel[..., 1, 0] - rel[..., 0, 1]],
-        dim=-1,
-    )
-    sin = 0.5 * torch.linalg.vector_norm(skew, dim=-1)
+    sin = torch.linalg.vector_norm(sine_axis(rel), dim=-1)
     return torch.atan2(sin, cos)
+
+
+def sine_axis(rotmat: torch.Tensor) -> torch.Tensor:
+    """(..., 3, 3) -> (..., 3) the vector of the skew part ``(R - R^T) / 2`` of a rotation:
+    its axis times the sine of its angle (dimensionless; smooth everywhere, unlike the axis)."""
+    check_shape(rotmat, ("...", 3, 3), "rotmat")
+    return 0.5 * torch.stack([rotmat[..., 2, 1] - rotmat[..., 1, 2], rotmat[..., 0, 2] - rotmat[..., 2, 0],
+                              rotmat[..., 1, 0] - rotmat[..., 0, 1]], dim=-1)
