@@ -104,3 +104,59 @@ def test_nothing_to_solve_leaves_the_path():
     end = torch.zeros(10, dtype=torch.bool)
     end[-4:] = True
     assert torch.equal(gaps.solve_path(x, end, rate, 0.0, 0.0), x)  # no term: no unique minimiser
+
+
+def _free_frames(T: int, *runs: tuple[int, int]) -> torch.Tensor:
+    free = torch.zeros(T, dtype=torch.bool)
+    for a, b in runs:
+        free[a:b] = True
+    return free
+
+
+def test_solve_rotations_without_acceleration_is_slerp():
+    """Acceleration weight 0 is ``solve_orientation`` exactly; a vanishing one tends to it
+    (about the anchor, SLERP is the straight line the velocity term alone gives)."""
+    T, rate = 30, _rate(30, 5)
+    gen = torch.Generator().manual_seed(1)
+    aa = 0.8 * torch.randn(T, 3, generator=gen, dtype=torch.float64)
+    free = _free_frames(T, (0, 3), (8, 16), (24, 30))
+    assert torch.equal(gaps.solve_rotations(aa, free, rate, 1.0, 0.0), gaps.solve_orientation(aa, free, rate))
+    tiny = gaps.solve_rotations(aa, free, rate, 1.0, 1e-12)
+    assert torch.allclose(tiny, gaps.solve_orientation(aa, free, rate), atol=1e-8)
+
+
+def test_solve_rotations_about_one_axis_is_the_linear_solve_of_the_angle():
+    """About a fixed axis the rotation vectors are exact coordinates, so the solve is
+    ``solve_path`` of the angle (uneven steps, a gap inside and one at the end)."""
+    T, rate = 36, _rate(36, 6)
+    axis = torch.tensor([0.3, -0.5, 0.8], dtype=torch.float64)
+    axis = axis / axis.norm()
+    times = torch.cat([torch.zeros(1, dtype=torch.float64), torch.cumsum(1.0 / rate, 0)])
+    angle = 1.5 * torch.sin(2.5 * times)  # rad, within (-pi, pi)
+    free = _free_frames(T, (9, 21), (31, 36))
+    solved = gaps.solve_rotations(angle[:, None] * axis, free, rate, 1.0, 0.3)
+    expected = gaps.solve_path(angle[:, None], free, rate, 1.0, 0.3)
+    assert torch.allclose(solved, expected * axis, atol=1e-10)
+    assert not torch.allclose(solved, gaps.solve_orientation(angle[:, None] * axis, free, rate), atol=1e-3)
+
+
+def test_solve_rotations_carries_angular_velocity_into_a_gap():
+    """A joint accelerating about a tilted axis (theta = 2 t^2): over a 0.5 s gap an
+    acceleration weight keeps the turn's rate from the frames either side; SLERP turns
+    at the gap's average rate. Per joint of a (T, J, 3) pose, frames with evidence unchanged."""
+    from handmotion.geometry.rotations import axis_angle_to_rotmat, geodesic_distance
+
+    T = 40
+    t = torch.arange(T, dtype=torch.float64) / 30.0
+    rate = torch.full((T - 1,), 30.0, dtype=torch.float64)
+    axes = torch.nn.functional.normalize(torch.tensor([[0.3, -0.5, 0.8], [1.0, 0.2, 0.0]], dtype=torch.float64), dim=-1)
+    pose = (2.0 * t**2)[:, None, None] * axes  # (T, 2, 3)
+    free = _free_frames(T, (12, 27))
+
+    def worst(r):
+        return float(geodesic_distance(axis_angle_to_rotmat(r), axis_angle_to_rotmat(pose))[free].max())
+
+    spline, slerp = gaps.solve_rotations(pose, free, rate, 1.0, 0.3), gaps.solve_rotations(pose, free, rate, 1.0, 0.0)
+    assert torch.equal(spline[~free], pose[~free])
+    assert worst(spline) < 0.05 * worst(slerp)
+    assert worst(slerp) > 0.1  # rad: the case is not trivial

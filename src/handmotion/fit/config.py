@@ -199,6 +199,13 @@ class FitConfig:
     # the translation acceleration weight of that solve (None: the stage's transl_accel);
     # it sets how far a hand keeps its speed into a gap, apart from the frames with evidence
     gap_transl_accel: float | None = None
+    # the orientation acceleration weight of that solve (None: the stage's orient_accel),
+    # rad^2/s^4 against the stage's orient_smooth; 0: SLERP over the gap
+    gap_orient_accel: float | None = None
+    # with gap_pose "slerp": an acceleration weight (s^2, against a velocity weight of 1)
+    # of each joint's rotation over the filled frames (fit/gaps.py ``solve_rotations``), so
+    # the fingers keep the angular velocity they had into a gap; None: SLERP in time
+    gap_pose_accel: float | None = None
     num_threads: int | None = 1  # intra-op threads while fitting (handmotion/runtime.py); None: torch's setting
     # (lo, hi): keypoint confidence times a ramp of the detector's certainty about the
     # hand's side, max(s, 1 - s) of the handedness score s (0 at lo, 1 at hi; fit/evidence.py);
@@ -224,6 +231,9 @@ class FitConfig:
             raise ValueError(f"handedness_ramp must be (lo, hi) with 0.5 <= lo < hi <= 1, got {self.handedness_ramp}")
         if self.gap_transl_accel is not None and not self.gap_transl_accel >= 0:
             raise ValueError(f"gap_transl_accel must be >= 0 or None, got {self.gap_transl_accel}")
+        for name in ("gap_orient_accel", "gap_pose_accel"):
+            if getattr(self, name) is not None and not getattr(self, name) >= 0:
+                raise ValueError(f"{name} must be >= 0 or None, got {getattr(self, name)}")
         if self.gap_anchor_fraction is not None and not self.gap_anchor_fraction > 0:
             raise ValueError(f"gap_anchor_fraction must be > 0 or None, got {self.gap_anchor_fraction}")
         if self.kp2d_reference_px is not None and not self.kp2d_reference_px > 0:
@@ -448,6 +458,7 @@ def preset(name: str = "default", method: str = DEFAULT_METHOD, seed: int = 0,
                      init_shape_sd_m=None if name == "paper" else DEFAULT_INIT_SHAPE_SD_M,
                      init_ik_sweeps=None if name == "paper" else DEFAULT_INIT_IK_SWEEPS,
                      solve_gap_root=name != "paper", gap_transl_accel=None if name == "paper" else DEFAULT_GAP_TRANSL_ACCEL,
+                     gap_orient_accel=None if name == "paper" else 0.0,
                      gap_anchor_fraction=None if name == "paper" else DEFAULT_GAP_ANCHOR_FRACTION)
 
 

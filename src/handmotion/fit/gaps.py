@@ -20,6 +20,7 @@ from __future__ import annotations
 import torch
 
 from handmotion.geometry.interpolate import fill_gaps_axis_angle
+from handmotion.geometry.rotations import axis_angle_to_rotmat, rotmat_to_axis_angle
 
 #: Frames either side that a frame's smoothness terms reach (the acceleration term spans three).
 _REACH = 2
@@ -74,13 +75,26 @@ def solve_path(path: torch.Tensor, free: torch.Tensor, rate: torch.Tensor, veloc
     out = path.detach().clone()
     x = out.to(torch.float64)
     for a, b in _blocks(free):
-        lo, hi = max(a - _REACH, 0), min(b + _REACH, T - 1)
-        q = smoothness_matrix(rate[lo:hi], velocity_weight, acceleration_weight, T)
+        lo, hi = _window(a, b, T)
         g = free[lo:hi + 1]
-        solved, info = torch.linalg.solve_ex(q[g][:, g], -(q[g][:, ~g] @ x[lo:hi + 1][~g]))
-        if int(info) == 0 and bool(torch.isfinite(solved).all()):
+        solved = _solve_window(x[lo:hi + 1], g, rate[lo:hi], velocity_weight, acceleration_weight, T)
+        if solved is not None:
             out[lo:hi + 1][g] = solved.to(path.dtype)
     return out
+
+
+def _window(first: int, last: int, num_frames: int) -> tuple[int, int]:
+    """(lo, hi): the frames a block ``first..last``'s smoothness terms reach."""
+    return max(first - _REACH, 0), min(last + _REACH, num_frames - 1)
+
+
+def _solve_window(x: torch.Tensor, free: torch.Tensor, rate: torch.Tensor, velocity_weight: float,
+                  acceleration_weight: float, num_frames: int) -> torch.Tensor | None:
+    """(F, D) float64 minimiser over the ``free`` (S,) rows of a window's (S, D) float64 path
+    ``x`` (``rate`` (S-1,) 1/s, terms' means over ``num_frames``); None where it is not unique."""
+    q = smoothness_matrix(rate, velocity_weight, acceleration_weight, num_frames)
+    solved, info = torch.linalg.solve_ex(q[free][:, free], -(q[free][:, ~free] @ x[~free]))
+    return solved if int(info) == 0 and bool(torch.isfinite(solved).all()) else None
 
 
 def solve_orientation(orient_aa: torch.Tensor, free: torch.Tensor, rate: torch.Tensor) -> torch.Tensor:
@@ -92,3 +106,33 @@ def solve_orientation(orient_aa: torch.Tensor, free: torch.Tensor, rate: torch.T
     dt2 = (1.0 / rate.to(torch.float64)) ** 2
     pseudo_time = torch.cat([dt2.new_zeros(1), torch.cumsum(dt2, 0)]).to(orient_aa.device)
     return fill_gaps_axis_angle(orient_aa, ~free, pseudo_time)
+
+
+def solve_rotations(aa: torch.Tensor, free: torch.Tensor, rate: torch.Tensor, velocity_weight: float,
+                    acceleration_weight: float) -> torch.Tensor:
+    """(T, ..., 3) axis-angle rotations with the ``free`` (T,) frames replaced by the
+    minimiser of a velocity and an acceleration term (``smoothness_matrix``, ``rate``
+    (T-1,) 1/s) of their rotation vectors about each block's anchor (the frame before
+    it, or after it at a track's start). An acceleration term carries the rotation's
+    angular velocity from the frames either side into a gap, where the velocity term alone
+    turns at constant speed: without one, this is ``solve_orientation`` (SLERP). About the
+    anchor, SLERP is a straight line, so the two agree where the acceleration weight is 0;
+    the frames past the gap's far end, two at most, are linearised about the anchor."""
+    if not acceleration_weight:
+        return solve_orientation(aa, free, rate)
+    T = aa.shape[0]
+    if not bool(free.any()) or bool(free.all()) or T < 3:
+        return aa
+    rotmats = axis_angle_to_rotmat(aa.detach().to(torch.float64))  # (T, ..., 3, 3)
+    out = aa.detach().clone()
+    for a, b in _blocks(free):
+        lo, hi = _window(a, b, T)
+        anchor = rotmats[a - 1] if a > 0 else rotmats[b + 1]  # (..., 3, 3)
+        local = rotmat_to_axis_angle(anchor.transpose(-1, -2) @ rotmats[lo:hi + 1])  # (S, ..., 3)
+        g = free[lo:hi + 1]
+        solved = _solve_window(local.reshape(local.shape[0], -1), g, rate[lo:hi].to(torch.float64),
+                               velocity_weight, acceleration_weight, T)
+        if solved is not None:
+            rot = anchor @ axis_angle_to_rotmat(solved.reshape(-1, *aa.shape[1:]))
+            out[lo:hi + 1][g] = rotmat_to_axis_angle(rot).to(aa.dtype)
+    return out

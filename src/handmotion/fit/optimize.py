@@ -179,16 +179,20 @@ class _Problem:
     def fill_gap_pose(self, pose_aa: torch.Tensor, anchors: torch.Tensor) -> torch.Tensor:
         """(T, 15, 3) axis-angle local pose with the frames outside ``anchors`` (T,)
         (``pose_anchors``) replaced by SLERP in time between the nearest anchors
-        (``gap_pose`` "slerp")."""
+        (``gap_pose`` "slerp"), or with ``FitConfig.gap_pose_accel`` by the joints'
+        minimum-velocity-and-acceleration rotations (fit/gaps.py ``solve_rotations``)."""
         if bool(anchors.all()) or not bool(anchors.any()):
             return pose_aa
+        if self.config.gap_pose_accel:
+            return gaps.solve_rotations(pose_aa, ~anchors, self.rate, 1.0, self.config.gap_pose_accel)
         return fill_gaps_axis_angle(pose_aa, anchors, self.times_s.to(self.device))
 
     def solve_gap_root(self, stage: StageConfig) -> None:
         """Replace the orientation and translation of the frames with neither evidence nor
         an initial estimate by the minimiser of ``stage``'s smoothness terms there
-        (fit/gaps.py): SLERP of the orientation, a linear solve of the translation (its
-        acceleration weight ``FitConfig.gap_transl_accel`` where set)."""
+        (fit/gaps.py): linear solves of the translation and of the orientation's rotation
+        vectors about the gap's anchor (SLERP without an acceleration weight), the
+        acceleration weights ``FitConfig.gap_transl_accel`` and ``gap_orient_accel`` where set."""
         free = self.root_free
         w = stage.weights
         with torch.no_grad():
@@ -198,7 +202,8 @@ class _Problem:
             if "global_orient" in stage.variables and w.orient_smooth:
                 rot6d = self.vars["global_orient"]
                 aa = rotmat_to_axis_angle(rot6d_to_rotmat(rot6d))
-                filled = gaps.solve_orientation(aa, free, self.rate)
+                accel = w.orient_accel if self.config.gap_orient_accel is None else self.config.gap_orient_accel
+                filled = gaps.solve_rotations(aa, free, self.rate, w.orient_smooth, accel)
                 rot6d.copy_(torch.where(free[:, None], rotmat_to_rot6d(axis_angle_to_rotmat(filled)), rot6d))
 
     def current(self, stage: StageConfig) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor]:
