@@ -210,21 +210,19 @@ def acceleration_variants(base) -> dict:
     return out
 
 
-#: ``FitConfig.gap_orient_accel`` and ``gap_pose_accel`` values the tuning scripts try
-#: (s^2 against a velocity weight of 1: the time over which a rotation keeps its angular
-#: velocity into a gap is about their square root).
-GAP_ROTATION_ACCEL = (0.1, 0.3, 1.0, 3.0, 10.0)
+#: ``FitConfig.gap_orient_accel`` values the tuning scripts try (against the stages'
+#: velocity weight of 1: the time over which the hand keeps its angular velocity into a gap
+#: is about their square root, in seconds; 1: the default).
+GAP_ORIENT_ACCEL = (0.1, 0.3, 1.0, 3.0, 10.0)
 
 
-def gap_rotation_variants(base) -> dict:
-    """``base`` with each of ``GAP_ROTATION_ACCEL`` as the acceleration weight of the
-    orientation's solve over gaps alone (``FitConfig.gap_orient_accel``), of the local
-    pose's fill alone (``gap_pose_accel``), and of both; and with SLERP for both."""
-    out = {"gap rotations by SLERP": dataclasses.replace(base, gap_orient_accel=0.0, gap_pose_accel=None)}
-    for w in GAP_ROTATION_ACCEL:
-        out[f"gap orientation acceleration {w:g} alone"] = dataclasses.replace(base, gap_orient_accel=w, gap_pose_accel=None)
-        out[f"gap pose acceleration {w:g} alone"] = dataclasses.replace(base, gap_orient_accel=0.0, gap_pose_accel=w)
-        out[f"gap rotations both acceleration {w:g}"] = dataclasses.replace(base, gap_orient_accel=w, gap_pose_accel=w)
+def gap_orientation_variants(base) -> dict:
+    """``base`` with SLERP of the orientation over gaps (the default before) and with
+    each of ``GAP_ORIENT_ACCEL`` as the acceleration weight of its solve there
+    (``FitConfig.gap_orient_accel``)."""
+    out = {"gap orientation by SLERP (the default before)": dataclasses.replace(base, gap_orient_accel=0.0)}
+    out.update({f"gap orientation acceleration {w:g}": dataclasses.replace(base, gap_orient_accel=w)
+                for w in GAP_ORIENT_ACCEL})
     return out
 
 
@@ -232,11 +230,11 @@ def shared_variants(base) -> dict:
     """The families every tuning script runs on ``base``: the 2D weight by hand size, the
     root and the weak frames over gaps, the learning-rate schedule, the stage-2 prior
     weight, the initial shape, the initial IK's warm sweeps, stage 2's orientation terms, its
-    acceleration terms, the rotations over gaps."""
+    acceleration terms, the orientation over gaps."""
     out: dict = {}
     for family in (kp2d_reference_variants, gap_root_variants, gap_anchor_variants, lr_schedule_variants,
                    prior_weight_variants, init_shape_variants, init_ik_variants, orientation_variants,
-                   acceleration_variants, gap_rotation_variants):
+                   acceleration_variants, gap_orientation_variants):
         out.update(family(base))
     return out
 

@@ -460,7 +460,8 @@ def test_solved_gap_root_is_the_minimiser_of_its_smoothness(sim, model):
     evidence = Evidence.from_observations(obs)
     free = ~(evidence.confidence.sum(-1) > 0) & ~initialize(evidence, model).present
     assert int(free.sum()) >= 5
-    base = dataclasses.replace(preset("fast", iterations=(5, 20)), gap_transl_accel=None)  # the stages' weight
+    base = dataclasses.replace(preset("fast", iterations=(5, 20)), gap_transl_accel=None,
+                               gap_orient_accel=None)  # the stages' weights
     plain = fit(obs, config=dataclasses.replace(base, solve_gap_root=False), model=model)
     solved = fit(obs, config=base, model=model)
     w = base.stages[-1].weights
@@ -468,15 +469,23 @@ def test_solved_gap_root_is_the_minimiser_of_its_smoothness(sim, model):
     again = gaps.solve_path(transl, free, evidence.frame_rate, w.transl_smooth, w.transl_accel)
     assert torch.allclose(again, transl, atol=1e-6)
     orient = solved.motion.global_orient
-    assert torch.allclose(gaps.solve_orientation(orient, free, evidence.frame_rate), orient, atol=1e-5)
+    assert torch.allclose(gaps.solve_rotations(orient, free, evidence.frame_rate, w.orient_smooth, w.orient_accel),
+                          orient, atol=1e-5)
     unsolved = gaps.solve_path(plain.motion.transl, free, evidence.frame_rate, w.transl_smooth, w.transl_accel)
     assert (unsolved - plain.motion.transl)[free].abs().max() > 1e-4
     heavy = fit(obs, config=dataclasses.replace(base, gap_transl_accel=3.0), model=model).motion.transl
     assert torch.allclose(gaps.solve_path(heavy, free, evidence.frame_rate, w.transl_smooth, 3.0), heavy, atol=1e-6)
     assert not torch.allclose(gaps.solve_path(heavy, free, evidence.frame_rate, w.transl_smooth, w.transl_accel),
                               heavy, atol=1e-4)
+    turning = fit(obs, config=dataclasses.replace(base, gap_orient_accel=1.0), model=model).motion.global_orient
+    assert torch.allclose(gaps.solve_rotations(turning, free, evidence.frame_rate, w.orient_smooth, 1.0), turning, atol=1e-5)
+    assert not torch.allclose(gaps.solve_orientation(turning, free, evidence.frame_rate), turning, atol=1e-3)
     assert preset("default").solve_gap_root and preset("fast").solve_gap_root and not preset("paper").solve_gap_root
     assert preset("default").gap_transl_accel == preset("fast").gap_transl_accel == 3.0
+    assert preset("default").gap_orient_accel == preset("fast").gap_orient_accel == 1.0
+    assert preset("paper").gap_orient_accel is None
+    with pytest.raises(ValueError, match="gap_orient_accel"):
+        dataclasses.replace(base, gap_orient_accel=-1.0)
 
 
 def test_initial_shape_from_noisy_landmarks(sim, model):

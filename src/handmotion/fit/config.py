@@ -47,7 +47,8 @@ objective weighs each frame's keypoints by the detector's certainty about the ha
 solved exactly for the stage's smoothness terms (``solve_gap_root``, fit/gaps.py): Adam
 leaves a long gap's slow modes far from their minimiser, and the fitted hand then bulges
 away from its path where nothing is seen; that solve weighs the translation's acceleration
-by ``DEFAULT_GAP_TRANSL_ACCEL``, so a hand keeps its speed into a gap; and (issue 12) the
+by ``DEFAULT_GAP_TRANSL_ACCEL``, so a hand keeps its speed into a gap, and the
+orientation's by ``DEFAULT_GAP_ORIENT_ACCEL``, so it keeps its rate of turn; and (issue 12) the
 returned local pose of a frame whose keypoints are much less confident than its track's
 usual is SLERP between the stronger frames either side, as over a gap
 (``DEFAULT_GAP_ANCHOR_FRACTION``); and (issue 12) the initialisation from a detector's
@@ -199,13 +200,9 @@ class FitConfig:
     # the translation acceleration weight of that solve (None: the stage's transl_accel);
     # it sets how far a hand keeps its speed into a gap, apart from the frames with evidence
     gap_transl_accel: float | None = None
-    # the orientation acceleration weight of that solve (None: the stage's orient_accel),
-    # rad^2/s^4 against the stage's orient_smooth; 0: SLERP over the gap
+    # the orientation acceleration weight of that solve (None: the stage's orient_accel)
+    # against the stage's orient_smooth; 0: SLERP over the gap
     gap_orient_accel: float | None = None
-    # with gap_pose "slerp": an acceleration weight (s^2, against a velocity weight of 1)
-    # of each joint's rotation over the filled frames (fit/gaps.py ``solve_rotations``), so
-    # the fingers keep the angular velocity they had into a gap; None: SLERP in time
-    gap_pose_accel: float | None = None
     num_threads: int | None = 1  # intra-op threads while fitting (handmotion/runtime.py); None: torch's setting
     # (lo, hi): keypoint confidence times a ramp of the detector's certainty about the
     # hand's side, max(s, 1 - s) of the handedness score s (0 at lo, 1 at hi; fit/evidence.py);
@@ -231,9 +228,8 @@ class FitConfig:
             raise ValueError(f"handedness_ramp must be (lo, hi) with 0.5 <= lo < hi <= 1, got {self.handedness_ramp}")
         if self.gap_transl_accel is not None and not self.gap_transl_accel >= 0:
             raise ValueError(f"gap_transl_accel must be >= 0 or None, got {self.gap_transl_accel}")
-        for name in ("gap_orient_accel", "gap_pose_accel"):
-            if getattr(self, name) is not None and not getattr(self, name) >= 0:
-                raise ValueError(f"{name} must be >= 0 or None, got {getattr(self, name)}")
+        if self.gap_orient_accel is not None and not self.gap_orient_accel >= 0:
+            raise ValueError(f"gap_orient_accel must be >= 0 or None, got {self.gap_orient_accel}")
         if self.gap_anchor_fraction is not None and not self.gap_anchor_fraction > 0:
             raise ValueError(f"gap_anchor_fraction must be > 0 or None, got {self.gap_anchor_fraction}")
         if self.kp2d_reference_px is not None and not self.kp2d_reference_px > 0:
@@ -303,8 +299,8 @@ DEFAULT_RESIDUAL_SMOOTH_WEIGHT = 3.0
 #: an acceleration term is zero at constant velocity, so it suppresses that jitter at
 #: little cost to a moving hand. Chosen on the three tuning splits against
 #: orientation 3e-4 to 1e-2 and residual 3e-3 to 0.1 alone (docs/benchmarks.md, "Stage 2's
-#: acceleration terms"). Frames without evidence keep SLERP of the orientation
-#: (``solve_gap_root``), the minimiser of the velocity term there.
+#: acceleration terms"). Over frames without evidence the orientation's solve
+#: (``solve_gap_root``) has its own, heavier acceleration weight (``DEFAULT_GAP_ORIENT_ACCEL``).
 DEFAULT_ORIENT_ACCEL_WEIGHT = 1e-3
 DEFAULT_RESIDUAL_ACCEL_WEIGHT = 3e-3
 
@@ -424,6 +420,14 @@ DEFAULT_INIT_IK_SWEEPS = 6
 #: in 2D (docs/fitting.md), so it applies only there. Chosen on the video tuning clips
 #: against 0.1 (the stages'), 0.3, 1, 10 and 30 (docs/benchmarks.md, "The root over gaps").
 DEFAULT_GAP_TRANSL_ACCEL = 3.0
+#: ``FitConfig.gap_orient_accel`` of ``default`` and ``fast`` (issue 12; not in the paper):
+#: the orientation's acceleration weight in that solve, against the stages' velocity weight
+#: of 1 (``orient_smooth``), so a hand keeps turning at the rate it had into a gap for
+#: about a second (the square root of the ratio, in seconds) instead of turning at the
+#: gap's average rate from its first frame (SLERP, the velocity term's minimiser). Chosen
+#: on the three tuning splits against SLERP and 0.1 to 10; the same fill of the local pose
+#: was worse than SLERP (docs/benchmarks.md, "The rotations over gaps").
+DEFAULT_GAP_ORIENT_ACCEL = 1.0
 #: ``FitConfig.gap_anchor_fraction`` of ``default`` and ``fast`` (issue 12; not in the
 #: paper): a frame whose summed keypoint confidence is under 0.75x its track's median gets
 #: the SLERP between the stronger frames either side instead of its own fitted pose. On
@@ -458,7 +462,7 @@ def preset(name: str = "default", method: str = DEFAULT_METHOD, seed: int = 0,
                      init_shape_sd_m=None if name == "paper" else DEFAULT_INIT_SHAPE_SD_M,
                      init_ik_sweeps=None if name == "paper" else DEFAULT_INIT_IK_SWEEPS,
                      solve_gap_root=name != "paper", gap_transl_accel=None if name == "paper" else DEFAULT_GAP_TRANSL_ACCEL,
-                     gap_orient_accel=None if name == "paper" else 0.0,
+                     gap_orient_accel=None if name == "paper" else DEFAULT_GAP_ORIENT_ACCEL,
                      gap_anchor_fraction=None if name == "paper" else DEFAULT_GAP_ANCHOR_FRACTION)
 
 

@@ -179,12 +179,9 @@ class _Problem:
     def fill_gap_pose(self, pose_aa: torch.Tensor, anchors: torch.Tensor) -> torch.Tensor:
         """(T, 15, 3) axis-angle local pose with the frames outside ``anchors`` (T,)
         (``pose_anchors``) replaced by SLERP in time between the nearest anchors
-        (``gap_pose`` "slerp"), or with ``FitConfig.gap_pose_accel`` by the joints'
-        minimum-velocity-and-acceleration rotations (fit/gaps.py ``solve_rotations``)."""
+        (``gap_pose`` "slerp")."""
         if bool(anchors.all()) or not bool(anchors.any()):
             return pose_aa
-        if self.config.gap_pose_accel:
-            return gaps.solve_rotations(pose_aa, ~anchors, self.rate, 1.0, self.config.gap_pose_accel)
         return fill_gaps_axis_angle(pose_aa, anchors, self.times_s.to(self.device))
 
     def solve_gap_root(self, stage: StageConfig) -> None:
