@@ -12,6 +12,8 @@ fit; printed: PA-MPJPE (all frames, inside gaps) and RA-ACC against the recorded
         --methods hmp --variants "scale" "default" "smoothness"               # the 3D term's scale
     PYTHONPATH=src python benchmarks/real_motion_diagnostics.py --noisy exact-2d --seconds 4 \\
         --training-split --methods hmp --variants "hmp default"               # one error source removed
+    PYTHONPATH=src python benchmarks/real_motion_diagnostics.py --noisy --seconds 4 --training-split \\
+        --methods hmp --variants "hmp default" --by-region                    # RA-MPJPE, RA-ACC in and out of gaps
 """
 
 from __future__ import annotations
@@ -82,6 +84,9 @@ def main() -> None:
     ap.add_argument("--training-split", action="store_true",
                     help="every recording outside LEAP_VALIDATION_RECORDINGS instead of --names")
     ap.add_argument("--variants", nargs="*", default=None, help="run only the variants whose name contains one of these")
+    ap.add_argument("--by-region", action="store_true",
+                    help="also print each variant's RA-MPJPE and RA-ACC inside the gaps and outside them (the "
+                         "latter beside a still hand's)")
     args = ap.parse_args()
     if args.training_split:
         folder = shared_data_root() / "real_motion" / "leap"
@@ -111,6 +116,11 @@ def main() -> None:
                 with torch.no_grad():
                     preds.append(r.motion.joints(model).to(torch.float64))
             show(name, rm._metrics(preds, seqs, [torch.ones(p.shape[0], dtype=torch.bool) for p in preds]), time.perf_counter() - t0)
+            if args.by_region:
+                for label, masks in (("inside gaps", [s.gap for s in seqs]), ("outside gaps", [~s.gap for s in seqs])):
+                    print(f"|   {label}: RA-MPJPE {rm.pooled_joint_error(preds, seqs, masks, 'RA-MPJPE'):.2f} mm; RA-ACC (accelerations "
+                          f"of three frames there) {rm._pooled_acceleration_error(preds, seqs, masks):.2f}, a still hand "
+                          f"{rm.still_hand_acceleration(seqs, masks):.2f} | | | | |", flush=True)
 
 
 if __name__ == "__main__":

@@ -10,7 +10,8 @@ the tracker, ``hand_tracker.TRACKER_ID``, whose detections it holds) and every v
 refits them.
 Printed per variant, PA-MPJPE (mm) against the rendered motion's joints: the fit over all
 frames and over the occluded frames, on the tracks fitted as right hands (the rendered
-hand's side) and on all tracks; the per-frame estimate (detected frames) for reference;
+hand's side) and on all tracks, and the RA-MPJPE (wrist-rooted, so the hand's orientation
+counts) of the right tracks' occluded frames; the per-frame estimate (detected frames) for reference;
 the finger flexion's Pearson r against the rendered motion's (detected frames, all tracks;
 the video protocol's definition, ``video_scores.flexion``), the thumb's and the five
 fingers' mean, of the fit and of the per-frame estimate.
@@ -99,9 +100,9 @@ def score(recs: list[dict], config, model, prior) -> dict[str, float]:
         occluded.append(r["occluded"])
         right.append(res.motion.side == "right")
 
-    def pa(pred, masks, keep):
+    def pa(pred, masks, keep, metric="PA-MPJPE"):
         idx = [i for i in range(len(recs)) if keep[i]]
-        return pooled_joint_metrics([pred[i] for i in idx], [gts[i] for i in idx], [masks[i] for i in idx])["PA-MPJPE"]
+        return pooled_joint_metrics([pred[i] for i in idx], [gts[i] for i in idx], [masks[i] for i in idx])[metric]
 
     def flexion_summary(pred, masks):  # (thumb r, five fingers' mean r); all tracks (a mirror image bends alike)
         corr = flexion_r(pred, gts, masks)
@@ -110,6 +111,7 @@ def score(recs: list[dict], config, model, prior) -> dict[str, float]:
     every = [torch.ones_like(m) for m in detected]
     r_only, all_ = right, [True] * len(recs)
     return {"fit right": pa(preds, every, r_only), "occluded right": pa(preds, occluded, r_only),
+            "occluded right RA": pa(preds, occluded, r_only, "RA-MPJPE"),
             "per-frame right": pa(inits, detected, r_only), "fit all": pa(preds, every, all_),
             "occluded all": pa(preds, occluded, all_), "per-frame all": pa(inits, detected, all_),
             "flexion fit": flexion_summary(preds, detected), "flexion per-frame": flexion_summary(inits, detected)}
@@ -127,13 +129,14 @@ def main() -> None:
     recs = detect_split(folder, names, args.cache, model)
     n_right = sum(r["obs"].side == "right" for r in recs)
     print(f"\ntuning split: {len(recs)} recordings, {n_right} fitted as right hands (the rendered side)\n")
-    print("| variant | fit, right tracks | occluded, right | per-frame, right | fit, all tracks | occluded, all | "
-          "per-frame, all | flexion r, fit: thumb / mean | per-frame: thumb / mean | s |\n"
-          "| --- | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: |")
+    print("| variant | fit, right tracks | occluded, right | occluded, right: RA-MPJPE | per-frame, right | fit, all tracks | "
+          "occluded, all | per-frame, all | flexion r, fit: thumb / mean | per-frame: thumb / mean | s |\n"
+          "| --- | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: |")
     for name, config in pick(variants(), args.variants).items():
         t0 = time.perf_counter()
         m = score(recs, config, model, prior)
-        print(f"| {name} | {m['fit right']:.2f} | {m['occluded right']:.2f} | {m['per-frame right']:.2f} | "
+        print(f"| {name} | {m['fit right']:.2f} | {m['occluded right']:.2f} | {m['occluded right RA']:.2f} | "
+              f"{m['per-frame right']:.2f} | "
               f"{m['fit all']:.2f} | {m['occluded all']:.2f} | {m['per-frame all']:.2f} | "
               f"{m['flexion fit'][0]:.2f} / {m['flexion fit'][1]:.2f} | "
               f"{m['flexion per-frame'][0]:.2f} / {m['flexion per-frame'][1]:.2f} | {time.perf_counter() - t0:.0f} |",

@@ -321,34 +321,44 @@ def _pooled_acceleration_error(preds: list[torch.Tensor], seqs: Sequence[RealSeq
     return num / den if den else float("nan")
 
 
-def still_hand_acceleration(seqs: Sequence[RealSequence]) -> float:
-    """RA-ACC (mm/frame^2) on every frame of a hand held still: each track's recorded joints
-    replaced by their mean root-relative pose carried along the recorded root, so that
-    its root-relative acceleration is zero and the score is the recorded motion's own
-    (the Leap tracker's jitter included). A fit whose jitter were none at all, but that
-    did not follow the recorded accelerations, scores this."""
-    preds, masks = [], []
+def still_hand_acceleration(seqs: Sequence[RealSequence], masks: list[torch.Tensor] | None = None) -> float:
+    """RA-ACC (mm/frame^2) of a hand held still, on every frame or on the frames of
+    ``masks`` (T,) per track: each track's recorded joints replaced by their mean
+    root-relative pose carried along the recorded root, so that its root-relative
+    acceleration is zero and the score is the recorded motion's own (the Leap tracker's
+    jitter included). A fit whose jitter were none at all, but that did not follow the
+    recorded accelerations, scores this."""
+    preds = []
     for s in seqs:
         jm = s.joint_mask[..., None].to(s.gt_joints.dtype)
         rel = s.gt_joints - s.gt_joints[:, ROOT:ROOT + 1]
         mean = (rel * jm).sum(0) / jm.sum(0).clamp(min=1.0)
         preds.append(s.gt_joints[:, ROOT:ROOT + 1] + mean)
-        masks.append(torch.ones(s.gt_joints.shape[0], dtype=torch.bool))
+    if masks is None:
+        masks = [torch.ones(s.gt_joints.shape[0], dtype=torch.bool) for s in seqs]
     return _pooled_acceleration_error(preds, seqs, masks)
+
+
+def pooled_joint_error(preds: list[torch.Tensor], seqs: Sequence[RealSequence], masks: list[torch.Tensor],
+                       metric: str = "PA-MPJPE") -> float:
+    """``metric`` of ``evaluate_motion`` (mm; RA metrics rooted at ``ROOT``) of (T, 21, 3)
+    predictions on the frames of ``masks`` (T,), pooled over the tracks by their number of
+    scored joints; NaN if none."""
+    num = den = 0.0
+    for p, s, m in zip(preds, seqs, masks):
+        n = int((s.joint_mask & m[:, None]).sum())
+        if n:
+            num += n * evaluate_motion(p, s.gt_joints, mask=m, joint_mask=s.joint_mask, root=ROOT)[metric]
+            den += n
+    return num / den if den else float("nan")
 
 
 def _metrics(preds: list[torch.Tensor], seqs: Sequence[RealSequence], masks: list[torch.Tensor]) -> dict[str, float]:
     """Pooled PA-MPJPE (all evaluated frames, inside gaps), RA-ACC and flexion correlations."""
-    out: dict[str, float] = {}
-    for key, frame_sel in (("PA-MPJPE", None), ("PA-MPJPE gaps", "gap")):
-        num = den = 0.0
-        for p, s, m in zip(preds, seqs, masks):
-            fm = m & s.gap if frame_sel else m
-            n = int((s.joint_mask & fm[:, None]).sum())
-            if n:
-                num += n * evaluate_motion(p, s.gt_joints, mask=fm, joint_mask=s.joint_mask, root=ROOT)["PA-MPJPE"]
-                den += n
-        out[key] = num / den if den else float("nan")
+    out: dict[str, float] = {
+        "PA-MPJPE": pooled_joint_error(preds, seqs, masks),
+        "PA-MPJPE gaps": pooled_joint_error(preds, seqs, [m & s.gap for m, s in zip(masks, seqs)]),
+    }
     out["RA-ACC"] = _pooled_acceleration_error(preds, seqs, masks)
     flex_p = torch.cat([finger_flexion(p)[m] for p, m in zip(preds, masks)])
     flex_g = torch.cat([finger_flexion(s.gt_joints)[m] for s, m in zip(seqs, masks)])
