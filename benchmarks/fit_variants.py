@@ -212,7 +212,7 @@ def acceleration_variants(base) -> dict:
 
 #: ``FitConfig.gap_orient_accel`` values the tuning scripts try (against the stages'
 #: velocity weight of 1: the time over which the hand keeps its angular velocity into a gap
-#: is about their square root, in seconds; 1: the default).
+#: is about their square root, in seconds; 0.1: the default).
 GAP_ORIENT_ACCEL = (0.1, 0.3, 1.0, 3.0, 10.0)
 
 

@@ -482,7 +482,7 @@ def test_solved_gap_root_is_the_minimiser_of_its_smoothness(sim, model):
     assert not torch.allclose(gaps.solve_orientation(turning, free, evidence.frame_rate), turning, atol=1e-3)
     assert preset("default").solve_gap_root and preset("fast").solve_gap_root and not preset("paper").solve_gap_root
     assert preset("default").gap_transl_accel == preset("fast").gap_transl_accel == 3.0
-    assert preset("default").gap_orient_accel == preset("fast").gap_orient_accel == 1.0
+    assert preset("default").gap_orient_accel == preset("fast").gap_orient_accel == 0.1
     assert preset("paper").gap_orient_accel is None
     with pytest.raises(ValueError, match="gap_orient_accel"):
         dataclasses.replace(base, gap_orient_accel=-1.0)

@@ -423,11 +423,13 @@ DEFAULT_GAP_TRANSL_ACCEL = 3.0
 #: ``FitConfig.gap_orient_accel`` of ``default`` and ``fast`` (issue 12; not in the paper):
 #: the orientation's acceleration weight in that solve, against the stages' velocity weight
 #: of 1 (``orient_smooth``), so a hand keeps turning at the rate it had into a gap for
-#: about a second (the square root of the ratio, in seconds) instead of turning at the
-#: gap's average rate from its first frame (SLERP, the velocity term's minimiser). Chosen
-#: on the three tuning splits against SLERP and 0.1 to 10; the same fill of the local pose
-#: was worse than SLERP (docs/benchmarks.md, "The rotations over gaps").
-DEFAULT_GAP_ORIENT_ACCEL = 1.0
+#: about a third of a second (the square root of the ratio, in seconds) instead of turning
+#: at the gap's average rate from its first frame (SLERP, the velocity term's minimiser).
+#: Chosen on the three tuning splits against SLERP and 0.3 to 10, which tie on PA-MPJPE and
+#: the video scores; 0.1 is the best on the real-motion split's root-aligned error in gaps
+#: (a heavier weight carries the turn too far). The same fill of the local pose was worse
+#: than SLERP (docs/benchmarks.md, "The rotations over gaps").
+DEFAULT_GAP_ORIENT_ACCEL = 0.1
 #: ``FitConfig.gap_anchor_fraction`` of ``default`` and ``fast`` (issue 12; not in the
 #: paper): a frame whose summed keypoint confidence is under 0.75x its track's median gets
 #: the SLERP between the stronger frames either side instead of its own fitted pose. On
