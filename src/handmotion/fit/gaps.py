@@ -117,22 +117,37 @@ def solve_rotations(aa: torch.Tensor, free: torch.Tensor, rate: torch.Tensor, ve
     angular velocity from the frames either side into a gap, where the velocity term alone
     turns at constant speed: without one, this is ``solve_orientation`` (SLERP). About the
     anchor, SLERP is a straight line, so the two agree where the acceleration weight is 0;
-    the frames past the gap's far end, two at most, are linearised about the anchor."""
+    the frames past the gap's far end, two at most, are linearised about the anchor. The
+    rotations are converted for all blocks at once; only the small linear solves loop."""
     if not acceleration_weight:
         return solve_orientation(aa, free, rate)
     T = aa.shape[0]
     if not bool(free.any()) or bool(free.all()) or T < 3:
         return aa
     rotmats = axis_angle_to_rotmat(aa.detach().to(torch.float64))  # (T, ..., 3, 3)
-    out = aa.detach().clone()
-    for a, b in _blocks(free):
-        lo, hi = _window(a, b, T)
-        anchor = rotmats[a - 1] if a > 0 else rotmats[b + 1]  # (..., 3, 3)
-        local = rotmat_to_axis_angle(anchor.transpose(-1, -2) @ rotmats[lo:hi + 1])  # (S, ..., 3)
+    blocks = _blocks(free)
+    windows = [_window(a, b, T) for a, b in blocks]
+    frames = torch.cat([torch.arange(lo, hi + 1) for lo, hi in windows]).to(aa.device)
+    anchor_of = [a - 1 if a > 0 else b + 1 for a, b in blocks]
+    anchors = torch.cat([torch.full((hi - lo + 1,), k) for k, (lo, hi) in zip(anchor_of, windows)]).to(aa.device)
+    local = rotmat_to_axis_angle(rotmats[anchors].transpose(-1, -2) @ rotmats[frames])  # (N, ..., 3)
+    rate64 = rate.to(torch.float64)
+    solved_frames, solved_anchors, solved = [], [], []
+    start = 0
+    for anchor, (lo, hi) in zip(anchor_of, windows):
+        size = hi - lo + 1
         g = free[lo:hi + 1]
-        solved = _solve_window(local.reshape(local.shape[0], -1), g, rate[lo:hi].to(torch.float64),
-                               velocity_weight, acceleration_weight, T)
-        if solved is not None:
-            rot = anchor @ axis_angle_to_rotmat(solved.reshape(-1, *aa.shape[1:]))
-            out[lo:hi + 1][g] = rotmat_to_axis_angle(rot).to(aa.dtype)
+        x = _solve_window(local[start:start + size].reshape(size, -1), g, rate64[lo:hi], velocity_weight,
+                          acceleration_weight, T)
+        start += size
+        if x is not None:
+            solved_frames.append(lo + torch.nonzero(g).flatten())
+            solved_anchors.append(torch.full((x.shape[0],), anchor))
+            solved.append(x)
+    out = aa.detach().clone()
+    if solved:
+        idx = torch.cat(solved_frames).to(aa.device)
+        rot = rotmats[torch.cat(solved_anchors).to(aa.device)] @ axis_angle_to_rotmat(
+            torch.cat(solved).reshape(-1, *aa.shape[1:]))
+        out[idx] = rotmat_to_axis_angle(rot).to(aa.dtype)
     return out
