@@ -127,13 +127,13 @@ def test_solve_rotations_without_acceleration_is_slerp():
 
 def test_solve_rotations_about_one_axis_is_the_linear_solve_of_the_angle():
     """About a fixed axis the rotation vectors are exact coordinates, so the solve is
-    ``solve_path`` of the angle (uneven steps, a gap inside and one at the end)."""
+    ``solve_path`` of the angle (uneven steps; gaps at the start, inside and at the end)."""
     T, rate = 36, _rate(36, 6)
     axis = torch.tensor([0.3, -0.5, 0.8], dtype=torch.float64)
     axis = axis / axis.norm()
     times = torch.cat([torch.zeros(1, dtype=torch.float64), torch.cumsum(1.0 / rate, 0)])
     angle = 1.5 * torch.sin(2.5 * times)  # rad, within (-pi, pi)
-    free = _free_frames(T, (9, 21), (31, 36))
+    free = _free_frames(T, (0, 4), (9, 21), (31, 36))
     solved = gaps.solve_rotations(angle[:, None] * axis, free, rate, 1.0, 0.3)
     expected = gaps.solve_path(angle[:, None], free, rate, 1.0, 0.3)
     assert torch.allclose(solved, expected * axis, atol=1e-10)
