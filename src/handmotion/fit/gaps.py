@@ -4,11 +4,14 @@ solved exactly.
 On a frame with no confident keypoint and no initial estimate, the only terms of the
 objective that involve the root are its smoothness terms (fit/losses.py): the
 translation's velocity and acceleration, quadratic in the translation, and the
-orientation's geodesic velocity. Their minimiser over such frames, given the frames with
-evidence, has a closed form: for the translation a linear solve per run of such frames,
-for the orientation SLERP between the nearest frames with evidence (held past the first
-and last) at steps in proportion to the squared time steps (the term is a mean of
-squared per-step velocities; on evenly spaced frames this is SLERP in time). Adam leaves
+orientation's geodesic velocity and acceleration. Their minimiser over such frames, given
+the frames with evidence, has a closed form: for the translation a linear solve per run of
+such frames, for the orientation's velocity term alone SLERP between the nearest frames
+with evidence (held past the first and last) at steps in proportion to the squared time
+steps (the term is a mean of squared per-step velocities; on evenly spaced frames this is
+SLERP in time). With an acceleration weight for the orientation (``solve_rotations``) the
+same linear solve as the translation's runs on its rotation vectors about the frame before
+the gap, exact about a fixed axis and a linearisation otherwise. Adam leaves
 the slow, low-frequency part of a long gap far from that minimiser in a few hundred
 iterations (over a 1 s cover of a still hand the wrist's depth fell 10 cm and came back:
 benchmarks/gap_root.py), so the fitter replaces the gap frames by it after each stage
