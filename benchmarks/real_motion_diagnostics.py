@@ -107,6 +107,10 @@ def main() -> None:
     for row in ("landmarks", "interpolation", "per-frame", "ik-floor"):
         t0 = time.perf_counter()
         show(row, rm.evaluate_rows(seqs, [row], model)[row]["metrics"], time.perf_counter() - t0)
+    regions = []  # (label, (T,) frame masks per track, a still hand's RA-ACC there) with --by-region
+    if args.by_region:
+        for label, masks in (("inside gaps", [s.gap for s in seqs]), ("outside gaps", [~s.gap for s in seqs])):
+            regions.append((label, masks, rm.still_hand_acceleration(seqs, masks)))
     for method in args.methods:
         for name, config in pick(variants(method), args.variants).items():
             t0 = time.perf_counter()
@@ -116,11 +120,10 @@ def main() -> None:
                 with torch.no_grad():
                     preds.append(r.motion.joints(model).to(torch.float64))
             show(name, rm._metrics(preds, seqs, [torch.ones(p.shape[0], dtype=torch.bool) for p in preds]), time.perf_counter() - t0)
-            if args.by_region:
-                for label, masks in (("inside gaps", [s.gap for s in seqs]), ("outside gaps", [~s.gap for s in seqs])):
-                    print(f"|   {label}: RA-MPJPE {rm.pooled_joint_error(preds, seqs, masks, 'RA-MPJPE'):.2f} mm; RA-ACC (accelerations "
-                          f"of three frames there) {rm._pooled_acceleration_error(preds, seqs, masks):.2f}, a still hand "
-                          f"{rm.still_hand_acceleration(seqs, masks):.2f} | | | | |", flush=True)
+            for label, masks, still in regions:
+                print(f"|   {label}: RA-MPJPE {rm.pooled_joint_error(preds, seqs, masks, 'RA-MPJPE'):.2f} mm; RA-ACC (accelerations "
+                      f"of three frames there) {rm.pooled_acceleration_error(preds, seqs, masks):.2f}, a still hand "
+                      f"{still:.2f} | | | | |", flush=True)
 
 
 if __name__ == "__main__":

@@ -100,9 +100,12 @@ def score(recs: list[dict], config, model, prior) -> dict[str, float]:
         occluded.append(r["occluded"])
         right.append(res.motion.side == "right")
 
-    def pa(pred, masks, keep, metric="PA-MPJPE"):
+    def pooled(pred, masks, keep) -> dict[str, float]:  # evaluate_motion's metrics over the kept tracks
         idx = [i for i in range(len(recs)) if keep[i]]
-        return pooled_joint_metrics([pred[i] for i in idx], [gts[i] for i in idx], [masks[i] for i in idx])[metric]
+        return pooled_joint_metrics([pred[i] for i in idx], [gts[i] for i in idx], [masks[i] for i in idx])
+
+    def pa(pred, masks, keep) -> float:
+        return pooled(pred, masks, keep)["PA-MPJPE"]
 
     def flexion_summary(pred, masks):  # (thumb r, five fingers' mean r); all tracks (a mirror image bends alike)
         corr = flexion_r(pred, gts, masks)
@@ -110,8 +113,9 @@ def score(recs: list[dict], config, model, prior) -> dict[str, float]:
 
     every = [torch.ones_like(m) for m in detected]
     r_only, all_ = right, [True] * len(recs)
-    return {"fit right": pa(preds, every, r_only), "occluded right": pa(preds, occluded, r_only),
-            "occluded right RA": pa(preds, occluded, r_only, "RA-MPJPE"),
+    occluded_right = pooled(preds, occluded, r_only)
+    return {"fit right": pa(preds, every, r_only), "occluded right": occluded_right["PA-MPJPE"],
+            "occluded right RA": occluded_right["RA-MPJPE"],
             "per-frame right": pa(inits, detected, r_only), "fit all": pa(preds, every, all_),
             "occluded all": pa(preds, occluded, all_), "per-frame all": pa(inits, detected, all_),
             "flexion fit": flexion_summary(preds, detected), "flexion per-frame": flexion_summary(inits, detected)}

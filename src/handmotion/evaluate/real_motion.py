@@ -47,6 +47,7 @@ import torch
 from handmotion.constants import EVAL_SEED_BASE, MAX_GAP_S, PRIOR_FPS
 from handmotion.evaluate.metrics import evaluate_motion, finite_or_none
 from handmotion.evaluate.protocols import RECORDED_ROOT
+from handmotion.evaluate.rows import pooled_joint_metrics
 from handmotion.geometry.camera import default_intrinsics, project_points
 from handmotion.geometry.rotations import axis_angle_to_rotmat
 from handmotion.hand.joints import OPENPOSE_JOINT_NAMES
@@ -309,7 +310,7 @@ def _pearson(x: torch.Tensor, y: torch.Tensor) -> float:
     return float((x * y).sum()) / den if den > 0 else float("nan")
 
 
-def _pooled_acceleration_error(preds: list[torch.Tensor], seqs: Sequence[RealSequence], masks: list[torch.Tensor]) -> float:
+def pooled_acceleration_error(preds: list[torch.Tensor], seqs: Sequence[RealSequence], masks: list[torch.Tensor]) -> float:
     """RA-ACC (mm/frame^2) of (T, 21, 3) predictions on the frames of ``masks`` (T,),
     pooled over the tracks by their number of accelerations; NaN if none."""
     num = den = 0.0
@@ -336,21 +337,15 @@ def still_hand_acceleration(seqs: Sequence[RealSequence], masks: list[torch.Tens
         preds.append(s.gt_joints[:, ROOT:ROOT + 1] + mean)
     if masks is None:
         masks = [torch.ones(s.gt_joints.shape[0], dtype=torch.bool) for s in seqs]
-    return _pooled_acceleration_error(preds, seqs, masks)
+    return pooled_acceleration_error(preds, seqs, masks)
 
 
 def pooled_joint_error(preds: list[torch.Tensor], seqs: Sequence[RealSequence], masks: list[torch.Tensor],
                        metric: str = "PA-MPJPE") -> float:
     """``metric`` of ``evaluate_motion`` (mm; RA metrics rooted at ``ROOT``) of (T, 21, 3)
-    predictions on the frames of ``masks`` (T,), pooled over the tracks by their number of
-    scored joints; NaN if none."""
-    num = den = 0.0
-    for p, s, m in zip(preds, seqs, masks):
-        n = int((s.joint_mask & m[:, None]).sum())
-        if n:
-            num += n * evaluate_motion(p, s.gt_joints, mask=m, joint_mask=s.joint_mask, root=ROOT)[metric]
-            den += n
-    return num / den if den else float("nan")
+    predictions on the frames of ``masks`` (T,) and the tracks' recorded joints, pooled
+    over every scored joint (``rows.pooled_joint_metrics``); NaN if none."""
+    return pooled_joint_metrics(preds, [s.gt_joints for s in seqs], masks, [s.joint_mask for s in seqs], root=ROOT)[metric]
 
 
 def _metrics(preds: list[torch.Tensor], seqs: Sequence[RealSequence], masks: list[torch.Tensor]) -> dict[str, float]:
@@ -359,7 +354,7 @@ def _metrics(preds: list[torch.Tensor], seqs: Sequence[RealSequence], masks: lis
         "PA-MPJPE": pooled_joint_error(preds, seqs, masks),
         "PA-MPJPE gaps": pooled_joint_error(preds, seqs, [m & s.gap for m, s in zip(masks, seqs)]),
     }
-    out["RA-ACC"] = _pooled_acceleration_error(preds, seqs, masks)
+    out["RA-ACC"] = pooled_acceleration_error(preds, seqs, masks)
     flex_p = torch.cat([finger_flexion(p)[m] for p, m in zip(preds, masks)])
     flex_g = torch.cat([finger_flexion(s.gt_joints)[m] for s, m in zip(seqs, masks)])
     for i, finger in enumerate(FINGER_CHAINS):
