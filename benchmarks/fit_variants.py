@@ -226,15 +226,29 @@ def gap_orientation_variants(base) -> dict:
     return out
 
 
+#: Stage 2's ``pose_accel`` weights the tuning scripts try (the local pose's acceleration,
+#: decoded pose times residual, averaged over joints; 1e-2: the default).
+POSE_ACCEL_WEIGHTS = (3e-4, 1e-3, 3e-3, 1e-2, 3e-2, 0.1)
+
+
+def pose_acceleration_variants(base) -> dict:
+    """``base`` without stage 2's acceleration term of the whole local pose
+    (``LossWeights.pose_accel``) and with each of ``POSE_ACCEL_WEIGHTS`` as its weight."""
+    out = {"stage-2 without pose acceleration (the default before)": replace_stage(base, "stage2", pose_accel=0.0)}
+    out.update({f"stage-2 pose acceleration {w:g}": replace_stage(base, "stage2", pose_accel=w)
+                for w in POSE_ACCEL_WEIGHTS})
+    return out
+
+
 def shared_variants(base) -> dict:
     """The families every tuning script runs on ``base``: the 2D weight by hand size, the
     root and the weak frames over gaps, the learning-rate schedule, the stage-2 prior
     weight, the initial shape, the initial IK's warm sweeps, stage 2's orientation terms, its
-    acceleration terms, the orientation over gaps."""
+    acceleration terms, the orientation over gaps, the local pose's acceleration."""
     out: dict = {}
     for family in (kp2d_reference_variants, gap_root_variants, gap_anchor_variants, lr_schedule_variants,
                    prior_weight_variants, init_shape_variants, init_ik_variants, orientation_variants,
-                   acceleration_variants, gap_orientation_variants):
+                   acceleration_variants, gap_orientation_variants, pose_acceleration_variants):
         out.update(family(base))
     return out
 

@@ -254,6 +254,31 @@ def test_pose_residual_runs_only_with_3d_landmarks(sim, model):
     assert "pose_residual" not in result.config.stages[-1].variables
     assert "residual" not in result.stages[-1].final
     assert "pose_residual" not in result.motion.meta["fit_config"]["stages"][-1]["variables"]
+    # the local pose's acceleration term, which holds the residual's jitter, goes with it
+    assert config.stages[-1].weights.pose_accel > 0 and result.config.stages[-1].weights.pose_accel == 0
+    assert "pose_accel" not in result.stages[-1].final
+
+
+def test_pose_acceleration_term_removes_finger_jitter(sim, model):
+    """Stage 2's acceleration term of the whole local pose (fit/config.py,
+    DEFAULT_POSE_ACCEL_WEIGHT) takes out of the fitted fingers the frame-to-frame jitter that
+    the pose residual follows on noisy 3D landmarks, at about the same PA-MPJPE."""
+    rng = np.random.default_rng(0)
+    landmarks = sim.joints_cam.numpy() + rng.normal(0.0, 0.008, sim.joints_cam.shape)  # 8 mm per axis
+    landmarks[~np.asarray(sim.present)] = 0.0  # no evidence there
+    obs = sim.observations.replace(landmarks3d=landmarks)
+    on = preset("fast")
+    assert on.stages[-1].weights.pose_accel > 0
+    off = dataclasses.replace(on, stages=on.stages[:-1] + (dataclasses.replace(
+        on.stages[-1], weights=dataclasses.replace(on.stages[-1].weights, pose_accel=0.0)),))
+    results = {name: fit(obs, config=cfg, model=model) for name, cfg in (("on", on), ("off", off))}
+    assert "pose_accel" in results["on"].stages[-1].final and "pose_accel" not in results["off"].stages[-1].final
+    motions = {k: r.motion for k, r in results.items()}
+    jitter = {k: float(losses.rotation_acceleration_loss(axis_angle_to_rotmat(m.hand_pose.double()), 30.0))
+              for k, m in motions.items()}
+    pa = {k: evaluate_motion(m.joints(model).double(), sim.joints_cam)["PA-MPJPE"] for k, m in motions.items()}
+    assert jitter["on"] < 0.85 * jitter["off"], jitter  # 51.7 against 67.5 rad^2/s^4 measured
+    assert pa["on"] < 1.05 * pa["off"], pa  # 1.98 against 1.94 mm
 
 
 def test_fit_leaves_the_prior_trainable_and_gradient_free(sim, model):

@@ -122,6 +122,20 @@ def test_rotation_acceleration_value():
     assert float(losses.rotation_acceleration_loss(axis_angle_to_rotmat(jit[:2]), rate=fps)) == 0.0
 
 
+def test_rotation_acceleration_averages_over_joints():
+    # a (T, J, 3, 3) local pose: the mean over joints of each joint's own value
+    # (stage 2's pose acceleration term, LossWeights.pose_accel)
+    fps = 30.0
+    t = torch.arange(6, dtype=torch.float64) / fps
+    aa = torch.zeros(6, 2, 3, dtype=torch.float64)
+    aa[:, 0, 2] = 0.5 * 20.0 * t**2  # 20 rad/s^2 about z
+    aa[:, 1, 0] = 1.5 * t  # constant 1.5 rad/s about x: free
+    value = float(losses.rotation_acceleration_loss(axis_angle_to_rotmat(aa), rate=fps))
+    assert math.isclose(value, 0.5 * (0.5 * 20.0**2), rel_tol=1e-6)
+    per_joint = [float(losses.rotation_acceleration_loss(axis_angle_to_rotmat(aa[:, j]), rate=fps)) for j in range(2)]
+    assert math.isclose(value, sum(per_joint) / 2, rel_tol=1e-12)
+
+
 def test_shape_prior():
     assert float(losses.shape_prior_loss(torch.tensor([3.0, 4.0] + [0.0] * 8))) == 25.0
 

@@ -56,7 +56,9 @@ landmarks takes the shape from noise-corrected bone lengths (``DEFAULT_INIT_SHAP
 and restarts every frame of its IK from the neighbours' solutions either side
 (``DEFAULT_INIT_IK_SWEEPS``); and (issue 12) stage 2 penalises the acceleration of the
 hand's orientation and of the pose residual (``DEFAULT_ORIENT_ACCEL_WEIGHT``,
-``DEFAULT_RESIDUAL_ACCEL_WEIGHT``), which removes the fit's frame-to-frame jitter.
+``DEFAULT_RESIDUAL_ACCEL_WEIGHT``), which removes the fit's frame-to-frame jitter, and
+(issue 12) that of the whole local pose (``DEFAULT_POSE_ACCEL_WEIGHT``), which removes the
+fingers' jitter that the decoded pose and its residual make together.
 Iterations 100 + 150: as accurate as 150 + 250 and 400 + 400 on the measured sequences, and
 inside the 10 s budget for 300 frames (docs/fitting.md).
 
@@ -92,6 +94,7 @@ class LossWeights:
     kp2d: float = 0.0  # lambda_2D: confidence-weighted Geman-McClure of the reprojection error (px^2)
     prior: float = 0.0  # lambda_MP: the prior's negative log-likelihood of the latent
     pose_smooth: float = 0.0  # the "no prior" baseline's smoothness of the local pose (rad^2/s^2)
+    pose_accel: float = 0.0  # |change of each joint's body-frame angular velocity|^2 / 2 of the local pose, averaged over joints (rad^2/s^4); not in the paper
     landmarks3d: float = 0.0  # lambda_3D: confidence-weighted Geman-McClure of the centroid-relative 3D landmark error (m^2)
     residual: float = 0.0  # |per-frame pose residual on the decoded pose|^2 summed over the 15 joints (rad^2); not in the paper
     residual_smooth: float = 0.0  # (rate * |r_t+1 - r_t|)^2 / 2 of that residual, summed over joints (rad^2/s^2); not in the paper
@@ -303,6 +306,16 @@ DEFAULT_RESIDUAL_SMOOTH_WEIGHT = 3.0
 #: (``solve_gap_root``) has its own, heavier acceleration weight (``DEFAULT_GAP_ORIENT_ACCEL``).
 DEFAULT_ORIENT_ACCEL_WEIGHT = 1e-3
 DEFAULT_RESIDUAL_ACCEL_WEIGHT = 3e-3
+#: Stage 2's acceleration weight of the whole local pose in ``default`` and ``fast`` (issue
+#: 12; not in the paper): ``pose_accel``, the change of each joint's body-frame angular
+#: velocity (rad^2/s^4, averaged over the 15 joints) of the decoded pose times its
+#: residual. The residual's own term leaves the jitter the decode and the residual make
+#: together; on noisy 3D landmarks the fitted fingers still shook from frame to frame.
+#: It runs with the residual and is dropped with it (``methods.without_residual``: 2D
+#: evidence, the per-frame priors). Chosen on the three tuning splits against 3e-4 to 0.1
+#: (docs/benchmarks.md, "The local pose's acceleration"): heavier, the real-motion training
+#: split's PA-MPJPE rises.
+DEFAULT_POSE_ACCEL_WEIGHT = 1e-2
 
 
 #: Weight of the translation's acceleration term in both stages of ``default`` and
@@ -371,7 +384,8 @@ def default_stages(iterations: tuple[int, int] = DEFAULT_ITERATIONS) -> tuple[St
                                                          residual=DEFAULT_RESIDUAL_WEIGHT,
                                                          residual_smooth=DEFAULT_RESIDUAL_SMOOTH_WEIGHT,
                                                          orient_accel=DEFAULT_ORIENT_ACCEL_WEIGHT,
-                                                         residual_accel=DEFAULT_RESIDUAL_ACCEL_WEIGHT))
+                                                         residual_accel=DEFAULT_RESIDUAL_ACCEL_WEIGHT,
+                                                         pose_accel=DEFAULT_POSE_ACCEL_WEIGHT))
     return s1, s2
 
 

@@ -91,9 +91,12 @@ def get_method(name: str) -> Method:
 
 def without_residual(stage):
     """``stage`` (a ``StageConfig``) without the pose residual: neither the variable nor its
-    weights (``residual``, ``residual_smooth``, ``residual_accel``)."""
+    weights (``residual``, ``residual_smooth``, ``residual_accel``), nor the whole local
+    pose's acceleration weight (``pose_accel``), which holds the jitter that the residual
+    adds to the decoded pose."""
     return dataclasses.replace(stage, variables=tuple(v for v in stage.variables if v != "pose_residual"),
-                               weights=dataclasses.replace(stage.weights, residual=0.0, residual_smooth=0.0, residual_accel=0.0))
+                               weights=dataclasses.replace(stage.weights, residual=0.0, residual_smooth=0.0,
+                                                           residual_accel=0.0, pose_accel=0.0))
 
 
 def apply_method(stages: tuple, method: Method) -> tuple:

@@ -250,6 +250,8 @@ class _Problem:
                 out["residual_accel"] = losses.translation_acceleration_loss(r.reshape(r.shape[0], -1), self.rate)
         if w.pose_smooth and "latent" in stage.variables:
             out["pose_smooth"] = losses.rotation_smoothness_loss(pose, self.rate)
+        if w.pose_accel and "latent" in stage.variables:
+            out["pose_accel"] = losses.rotation_acceleration_loss(pose, self.rate)
         return out
 
     def snapshot(self) -> dict[str, torch.Tensor]:
