@@ -227,7 +227,7 @@ def gap_orientation_variants(base) -> dict:
 
 
 #: Stage 2's ``pose_accel`` weights the tuning scripts try (the local pose's acceleration,
-#: decoded pose times residual, averaged over joints; 1e-2: the default).
+#: decoded pose times residual, averaged over joints; 3e-3: the default).
 POSE_ACCEL_WEIGHTS = (3e-4, 1e-3, 3e-3, 1e-2, 3e-2, 0.1)
 
 

@@ -313,9 +313,11 @@ DEFAULT_RESIDUAL_ACCEL_WEIGHT = 3e-3
 #: together; on noisy 3D landmarks the fitted fingers still shook from frame to frame.
 #: It runs with the residual and is dropped with it (``methods.without_residual``: 2D
 #: evidence, the per-frame priors). Chosen on the three tuning splits against 3e-4 to 0.1
-#: (docs/benchmarks.md, "The local pose's acceleration"): heavier, the real-motion training
-#: split's PA-MPJPE rises.
-DEFAULT_POSE_ACCEL_WEIGHT = 1e-2
+#: (docs/benchmarks.md, "The local pose's acceleration"): the heaviest weight at which the
+#: real-motion training split's PA-MPJPE stays level; 1e-2, better on the tuning renders,
+#: held back a fast pinch (the test suite's quick rendered case fell behind its per-frame
+#: estimate).
+DEFAULT_POSE_ACCEL_WEIGHT = 3e-3
 
 
 #: Weight of the translation's acceleration term in both stages of ``default`` and
