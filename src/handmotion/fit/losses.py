@@ -106,16 +106,17 @@ _ASIN_OVER_X = (1.0, 1.0 / 6.0, 3.0 / 40.0, 5.0 / 112.0, 35.0 / 1152.0)
 
 
 def rotation_acceleration_loss(rotmat: torch.Tensor, rate: float | torch.Tensor) -> torch.Tensor:
-    """Mean over the interior frames of ``|alpha_t|^2 / 2`` for (T, 3, 3) rotations
-    (rad^2/s^4): ``alpha_t`` the change of the body-frame angular velocity over the local
-    time steps (rad/s^2), a step's velocity being the rotation vector of ``R_t^T R_t+1``
+    """Mean over the interior frames of ``|alpha_t|^2 / 2`` for (T, ..., 3, 3) rotations
+    (rad^2/s^4; the extra dims, such as a local pose's joints, are averaged too):
+    ``alpha_t`` the change of the body-frame angular velocity over the local time steps
+    (rad/s^2), a step's velocity being the rotation vector of ``R_t^T R_t+1``
     over its time step (from the skew part ``sin(theta) * axis`` times a series of
     asin(x) / x in x^2, smooth everywhere and exact to 1e-5 below 0.5 rad per step);
     ``rate`` as in ``rotation_smoothness_loss``. Zero for rotation at constant angular
     velocity, so it removes frame-to-frame jitter without holding back a turning hand."""
     if rotmat.shape[0] < 3:
         return rotmat.sum() * 0.0
-    sin_axis = sine_axis(rotmat[:-1].transpose(-1, -2) @ rotmat[1:])  # (T-1, 3) of R_t^T R_t+1
+    sin_axis = sine_axis(rotmat[:-1].transpose(-1, -2) @ rotmat[1:])  # (T-1, ..., 3) of R_t^T R_t+1
     x2 = (sin_axis**2).sum(-1, keepdim=True)
     angle_over_sine = sum(c * x2**n for n, c in enumerate(_ASIN_OVER_X))
     r = _per_step(rate, sin_axis)
