@@ -14,6 +14,8 @@ fit; printed: PA-MPJPE (all frames, inside gaps) and RA-ACC against the recorded
         --training-split --methods hmp --variants "hmp default"               # one error source removed
     PYTHONPATH=src python benchmarks/real_motion_diagnostics.py --noisy --seconds 4 --training-split \\
         --methods hmp --variants "hmp default" --by-region                    # RA-MPJPE, RA-ACC in and out of gaps
+    PYTHONPATH=src python benchmarks/real_motion_diagnostics.py --noisy --seconds 4 --training-split \\
+        --methods hmp --variants "hmp default" --seed 1                       # another draw of the detector's noise
 """
 
 from __future__ import annotations
@@ -84,6 +86,8 @@ def main() -> None:
     ap.add_argument("--training-split", action="store_true",
                     help="every recording outside LEAP_VALIDATION_RECORDINGS instead of --names")
     ap.add_argument("--variants", nargs="*", default=None, help="run only the variants whose name contains one of these")
+    ap.add_argument("--seed", type=int, default=0,
+                    help="seed of the simulated detector's noise, dropout and gaps (the protocol's: 0)")
     ap.add_argument("--by-region", action="store_true",
                     help="also print each variant's RA-MPJPE and RA-ACC inside the gaps and outside them (the "
                          "latter beside a still hand's)")
@@ -95,8 +99,10 @@ def main() -> None:
         raise SystemExit("tune on the training split only (not LEAP_VALIDATION_RECORDINGS)")
     model = load_hand_model("openhand", side="right")
     sim = DETECTORS[args.noisy] if args.noisy else rm.EXACT
-    seqs = rm.real_sequences(shared_data_root() / "real_motion" / "leap", args.names, sim=sim, max_seconds=args.seconds)
-    print(f"{f'detector {args.noisy!r}' if args.noisy else 'exact'} evidence, {args.names}, first {args.seconds} s")
+    seqs = rm.real_sequences(shared_data_root() / "real_motion" / "leap", args.names, seed=args.seed, sim=sim,
+                             max_seconds=args.seconds)
+    print(f"{f'detector {args.noisy!r}' if args.noisy else 'exact'} evidence (seed {args.seed}), {args.names}, "
+          f"first {args.seconds} s")
 
     def show(name, m, seconds):
         fmt = lambda v: "  -  " if v is None or not math.isfinite(v) else f"{v:6.2f}"  # noqa: E731
