@@ -36,6 +36,12 @@ def quick(method: str, iterations=(30, 30)) -> FitConfig:
     return preset("paper", method=method, iterations=iterations)
 
 
+def with_weights(config: FitConfig, **weights: float) -> FitConfig:
+    """``config`` with ``weights`` (LossWeights fields) set in every stage."""
+    return dataclasses.replace(config, stages=tuple(
+        dataclasses.replace(s, weights=dataclasses.replace(s.weights, **weights)) for s in config.stages))
+
+
 def test_initialisation_fills_gaps_with_slerp(sim, model):
     obs = sim.observations
     filled = initialize(obs, model, fill_gaps=True)
@@ -72,8 +78,7 @@ def test_translation_acceleration_term_removes_jitter_not_motion(sim, model):
     of the fitted translation, and brings it closer to the true translation."""
     on = preset("fast", method="stage1")
     assert on.stages[0].weights.transl_accel > 0
-    off = dataclasses.replace(on, stages=tuple(
-        dataclasses.replace(s, weights=dataclasses.replace(s.weights, transl_accel=0.0)) for s in on.stages))
+    off = with_weights(on, transl_accel=0.0)
     truth = sim.motion_cam.transl.to(torch.float64)
 
     def second_difference_rms(transl):
@@ -93,8 +98,7 @@ def test_orientation_acceleration_term_removes_jitter_not_accuracy(sim, model):
     same PA-MPJPE (2D evidence: the pose residual does not run)."""
     on = preset("fast")
     assert on.stages[-1].weights.orient_accel > 0
-    off = dataclasses.replace(on, stages=tuple(
-        dataclasses.replace(s, weights=dataclasses.replace(s.weights, orient_accel=0.0)) for s in on.stages))
+    off = with_weights(on, orient_accel=0.0)
     motions = {name: fit(sim.observations, config=cfg, model=model).motion for name, cfg in (("on", on), ("off", off))}
     metrics = {k: evaluate_motion(m.joints(model).double(), sim.joints_cam) for k, m in motions.items()}
     jitter = {k: float(losses.rotation_acceleration_loss(axis_angle_to_rotmat(m.global_orient.double()), 30.0))
@@ -269,8 +273,7 @@ def test_pose_acceleration_term_removes_finger_jitter(sim, model):
     obs = sim.observations.replace(landmarks3d=landmarks)
     on = preset("fast")
     assert on.stages[-1].weights.pose_accel > 0
-    off = dataclasses.replace(on, stages=on.stages[:-1] + (dataclasses.replace(
-        on.stages[-1], weights=dataclasses.replace(on.stages[-1].weights, pose_accel=0.0)),))
+    off = with_weights(on, pose_accel=0.0)  # stage 2's only: stage 1 has no pose_accel
     results = {name: fit(obs, config=cfg, model=model) for name, cfg in (("on", on), ("off", off))}
     assert "pose_accel" in results["on"].stages[-1].final and "pose_accel" not in results["off"].stages[-1].final
     motions = {k: r.motion for k, r in results.items()}

@@ -485,10 +485,11 @@ def preset(name: str = "default", method: str = DEFAULT_METHOD, seed: int = 0,
 
 
 def without_pose_residual(config: FitConfig) -> FitConfig:
-    """``config`` with the pose residual (variable and weights) removed from every stage:
-    what runs on evidence without 3D landmarks, where the residual, held only by the 2D
-    term, would move the fingers in depth (the synthetic protocol's 2D-only stage 2: 2.9
-    -> 10.6 mm PA-MPJPE with it, ``handmotion benchmark --quick``)."""
+    """``config`` with the pose residual (variable, weights and the local pose's acceleration
+    term, ``methods.without_residual``) removed from every stage: what runs on evidence
+    without 3D landmarks, where the residual, held only by the 2D term, would move the
+    fingers in depth (the synthetic protocol's 2D-only stage 2: 2.9 -> 10.6 mm PA-MPJPE
+    with it, ``handmotion benchmark --quick``)."""
     return dataclasses.replace(config, stages=tuple(without_residual(s) for s in config.stages))
 
 
