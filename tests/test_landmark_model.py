@@ -166,6 +166,64 @@ def test_tracker_searches_at_once_when_a_hand_is_lost_and_keeps_only_confirmed_s
         hand_tracker.HandTracker(search_interval=0)
 
 
+class SalientSearch:
+    """Palm-detector stand-in that, like MediaPipe's on two touching hands, finds only the
+    first hand of ``hands`` whose keypoint centre is not painted over (``MASK_RGB``), a
+    little off where the landmark network puts it."""
+
+    def __init__(self, hands: list[np.ndarray], **_):
+        self.hands, self.calls, self.settings = hands, 0, {}
+
+    def __call__(self, image):
+        self.calls += 1
+        for kp in self.hands:
+            x, y = np.round(kp.mean(0)).astype(int)
+            if tuple(image[y, x]) != hand_tracker.MASK_RGB:
+                return [HandDetection(kp + 3.0, "left", 0.9)]
+        return []
+
+    def close(self):
+        pass
+
+
+def test_paint_out_fills_the_grown_keypoint_hull_and_nothing_else() -> None:
+    kp = upright_hand((200.0, 200.0), 100.0)
+    image = np.zeros((400, 400, 3), np.uint8)
+    painted = hand_tracker.paint_out(image, [HandDetection(kp, "right", 0.9)], growth=0.1)
+    assert image.max() == 0  # the input is left alone
+    inside = painted.reshape(-1, 3).any(axis=1).reshape(400, 400)
+    assert (painted[inside] == hand_tracker.MASK_RGB).all()
+    ys, xs = np.nonzero(inside)
+    lo, hi = kp.min(0), kp.max(0)
+    centre = kp[[0, 1, 2, 3, 4, 8, 12, 16, 20]].mean(0)  # about the hull's mean vertex
+    assert xs.min() < lo[0] and xs.max() > hi[0] and ys.min() < lo[1] and ys.max() > hi[1]  # grown past the keypoints
+    assert xs.max() - xs.min() < 1.2 * (hi[0] - lo[0]) + 2 and ys.max() - ys.min() < 1.2 * (hi[1] - lo[1]) + 2
+    assert inside[int(centre[1]), int(centre[0])] and not inside[20, 20]
+
+
+def test_a_hand_touching_a_tracked_one_is_found_with_the_tracked_one_painted_out(monkeypatch) -> None:
+    a, b = upright_hand((200.0, 200.0)), upright_hand((290.0, 220.0))  # b overlaps a's side
+    search = SalientSearch([a, b])
+    monkeypatch.setattr(hand_tracker, "MediaPipeHandDetector", lambda **kw: search)
+    monkeypatch.setattr(hand_tracker, "LandmarkModel", lambda complexity: FakeLandmarks([a, b]))
+    image = np.zeros((480, 800, 3), np.uint8)
+    tracker = hand_tracker.HandTracker(max_num_hands=2, search_interval=100)
+    hands = tracker(image)
+    assert len(hands) == 2 and search.calls == 2
+    assert tracker.n_searches == 1 and tracker.n_beside_searches == 1 and tracker.n_found_beside == 1
+    # the second hand as the landmark network reads it on the unpainted frame, not as found
+    np.testing.assert_allclose(hands[1].keypoints2d_px, b)
+    assert len(tracker(image)) == 2 and search.calls == 2  # both tracked: no search
+    # one hand at most: no second search
+    single = hand_tracker.HandTracker(max_num_hands=1, search_interval=1)
+    assert len(single(image)) == 1 and single.n_beside_searches == 0
+    # nothing beside the tracked hand: the second search runs and finds nothing
+    alone = SalientSearch([a])
+    monkeypatch.setattr(hand_tracker, "MediaPipeHandDetector", lambda **kw: alone)
+    lone = hand_tracker.HandTracker(max_num_hands=2, search_interval=1)
+    assert len(lone(image)) == 1 and lone.n_beside_searches == 1 and lone.n_found_beside == 0
+
+
 def test_crop_tta_recovers_a_known_spread_from_turned_and_zoomed_crops() -> None:
     a, b = upright_hand((200.0, 200.0)), upright_hand((600.0, 200.0), 80.0)
     net = FakeLandmarks([a, b], offset=1.5)

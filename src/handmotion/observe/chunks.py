@@ -63,13 +63,16 @@ class ChunkResult:
     """Per frame the detections (keypoint confidence set) and the time stamp; the tracked
     hands the tracker merged as duplicates (``HandTracker.n_merged``), the frames on
     which the palm detector ran and its detections the landmark network did not confirm
-    (``HandTracker.n_unconfirmed``)."""
+    (``HandTracker.n_unconfirmed``), the frames on which it ran again with the tracked hands
+    painted out and the hands that found (``n_beside_searches``, ``n_found_beside``)."""
 
     frames: list[list[HandDetection]]
     times: list[float]
     n_duplicates: int = 0
     n_searches: int = 0
     n_unconfirmed: int = 0
+    n_beside_searches: int = 0
+    n_found_beside: int = 0
 
 
 def default_workers(n_frames: int) -> int:
@@ -99,6 +102,7 @@ def detect_stream(frames_in: Iterable[Frame], tracker_options: dict[str, Any], t
                 report(PROGRESS_EVERY)
         result.n_searches, result.n_duplicates = tracker.n_searches, tracker.n_merged
         result.n_unconfirmed = tracker.n_unconfirmed
+        result.n_beside_searches, result.n_found_beside = tracker.n_beside_searches, tracker.n_found_beside
     report(len(result.frames) % PROGRESS_EVERY)
     return result
 
@@ -174,6 +178,8 @@ def run_chunks(jobs: list[ChunkJob], progress: bool) -> ChunkResult:
         joined.n_duplicates += results[i].n_duplicates
         joined.n_searches += results[i].n_searches
         joined.n_unconfirmed += results[i].n_unconfirmed
+        joined.n_beside_searches += results[i].n_beside_searches
+        joined.n_found_beside += results[i].n_found_beside
     return joined
 
 

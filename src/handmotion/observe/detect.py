@@ -283,6 +283,8 @@ def detect(
         "intrinsics_source": k_source, "n_frames": len(frames), "frames_announced": info.n_frames, "frames_with_hands": n_detected_frames,
         "duplicates_suppressed": n_duplicates, "palm_detector_frames": detected.n_searches,
         "palm_detections_unconfirmed": detected.n_unconfirmed,
+        "palm_detector_frames_beside_tracked": detected.n_beside_searches,
+        "hands_found_beside_tracked": detected.n_found_beside,
         "detection_seconds": round(elapsed, 3), "detection_fps": round(len(frames) / elapsed, 2),
         "tracks": [{
             "track_id": o.track_id, "file": f"track_{o.track_id}.npz", "side": o.side,

@@ -21,6 +21,17 @@ on the painted occluder) enters the tracks for the one frame before tracking dro
 (docs/benchmarks.md, "Confirmed palm detections"). Search detections that are already
 tracked are dropped before the confirmation, so they cost no network call.
 
+A hand next to or touching a tracked one is often missed by the palm detector while the
+tracked hand is in view (MediaPipe's palm detections of two overlapping hands suppress
+each other). So a search that leaves fewer than ``max_num_hands`` hands runs the palm
+detector a second time on the frame with the tracked hands painted out
+(``paint_out``: each hand's keypoint hull, grown by ``MASK_GROWTH``, filled with
+``MASK_RGB``); what it finds is read again by the landmark network on its crop of the
+unpainted frame (a hand's fingers cut by the paint would give a hand fragment) and kept
+if present there and not a tracked hand (``n_beside_searches``, ``n_found_beside``).
+On the shared ASL clips this finds the lower hand of "night" and the palm-to-palm hands
+of "book" (docs/video_frontend.md).
+
 A search's detections that coincide with a tracked hand (mean keypoint distance below
 ``DUPLICATE_DISTANCE`` hand sizes) are dropped in favour of the tracked one, as
 MediaPipe's graph prefers tracked crops over new palm detections; tracked hands that
@@ -34,6 +45,7 @@ from __future__ import annotations
 
 from typing import Any
 
+import cv2
 import numpy as np
 
 from handmotion.observe.detection import HandDetection
@@ -43,9 +55,24 @@ from handmotion.observe.tracking import DUPLICATE_DISTANCE, keypoint_distance
 
 #: Names what this tracker computes; caches of its detections key on it (change it when
 #: the detections it gives change).
-TRACKER_ID = "landmark-network-tracker-2"
+TRACKER_ID = "landmark-network-tracker-3"
 #: Frames between palm-detector searches while fewer than the maximum of hands are tracked.
 DEFAULT_SEARCH_INTERVAL = 5
+#: The second search paints each tracked hand's keypoint hull out, grown about its centroid by this fraction.
+MASK_GROWTH = 0.1
+#: Colour of that paint (RGB).
+MASK_RGB = (120, 120, 120)
+
+
+def paint_out(image_rgb: np.ndarray, hands: list[HandDetection], growth: float = MASK_GROWTH) -> np.ndarray:
+    """A copy of the (H, W, 3) uint8 image with each hand's keypoint convex hull, scaled
+    by ``1 + growth`` about the hull's mean vertex, filled with ``MASK_RGB``."""
+    out = image_rgb.copy()
+    for hand in hands:
+        hull = cv2.convexHull(hand.keypoints2d_px.astype(np.float32))[:, 0].astype(np.float64)  # (V, 2) px
+        centre = hull.mean(axis=0)
+        cv2.fillConvexPoly(out, np.round(centre + (hull - centre) * (1.0 + growth)).astype(np.int32), MASK_RGB)
+    return out
 
 
 def _is_new(det: HandDetection, kept: list[HandDetection]) -> bool:
@@ -99,6 +126,10 @@ class HandTracker:
         self.n_merged = 0
         #: Search detections so far that the landmark network did not confirm (dropped).
         self.n_unconfirmed = 0
+        #: Frames so far on which the palm detector also ran with the tracked hands painted out.
+        self.n_beside_searches = 0
+        #: Hands so far found by those searches (and kept).
+        self.n_found_beside = 0
 
     def __call__(self, image_rgb: np.ndarray) -> list[HandDetection]:
         tracked: list[HandDetection] = []
@@ -121,16 +152,30 @@ class HandTracker:
             for det in self._confirmed(image_rgb, [d for d in self._search(image_rgb) if _is_new(d, tracked)]):
                 if len(tracked) < self.max_num_hands and _is_new(det, tracked):
                     tracked.append(det)
+            if tracked and len(tracked) < self.max_num_hands:
+                self._search_beside(image_rgb, tracked)
         self._rois = [roi_from_keypoints(d.keypoints2d_px) for d in tracked]
         return tracked
 
-    def _confirmed(self, image_rgb: np.ndarray, found: list[HandDetection]) -> list[HandDetection]:
+    def _search_beside(self, image_rgb: np.ndarray, tracked: list[HandDetection]) -> None:
+        """Add to ``tracked`` the hands the palm detector finds with the ``tracked`` ones
+        painted out (module docstring), as the landmark network reads them on the unpainted frame."""
+        self.n_beside_searches += 1
+        found = [d for d in self._search(paint_out(image_rgb, tracked)) if _is_new(d, tracked)]
+        for det in self._confirmed(image_rgb, found, reread=True):
+            if len(tracked) < self.max_num_hands and _is_new(det, tracked):
+                tracked.append(det)
+                self.n_found_beside += 1
+
+    def _confirmed(self, image_rgb: np.ndarray, found: list[HandDetection], reread: bool = False) -> list[HandDetection]:
         """The detections of ``found`` whose own crop holds a hand for the landmark network
-        (presence at least ``min_tracking_confidence``); the others counted in ``n_unconfirmed``."""
+        (presence at least ``min_tracking_confidence``); the others counted in ``n_unconfirmed``.
+        ``reread``: the kept ones as the landmark network reads them on that crop (else as found)."""
         if not found:
             return []
-        presence = self.landmarks(image_rgb, [roi_from_keypoints(d.keypoints2d_px) for d in found]).presence
-        kept = [d for d, p in zip(found, presence) if p >= self.min_tracking_confidence]
+        out = self.landmarks(image_rgb, [roi_from_keypoints(d.keypoints2d_px) for d in found])
+        kept = [(detection_from_landmarks(out.keypoints_px[i], float(out.right_prob[i]), out.world_m[i]) if reread else d)
+                for i, d in enumerate(found) if out.presence[i] >= self.min_tracking_confidence]
         self.n_unconfirmed += len(found) - len(kept)
         return kept
 
@@ -138,7 +183,9 @@ class HandTracker:
     def settings(self) -> dict[str, Any]:
         return {**self._search.settings, "static_image_mode": False, "tracker": "landmark network on the previous crop",
                 "min_tracking_confidence": self.min_tracking_confidence, "search_interval": self.search_interval,
-                "search_detections": "confirmed by the landmark network on their own crop"}
+                "search_detections": "confirmed by the landmark network on their own crop",
+                "search_beside_tracked": f"again with the tracked hands painted out (hull grown by {MASK_GROWTH:g}), "
+                                         "what it finds re-read by the landmark network"}
 
     def close(self) -> None:
         self._search.close()
