@@ -58,7 +58,7 @@ from handmotion.observe.tracking import DUPLICATE_DISTANCE, keypoint_distance
 TRACKER_ID = "landmark-network-tracker-3"
 #: Frames between palm-detector searches while fewer than the maximum of hands are tracked.
 DEFAULT_SEARCH_INTERVAL = 5
-#: The second search paints each tracked hand's keypoint hull out, grown about its centroid by this fraction.
+#: The second search paints each tracked hand's keypoint hull out, grown about its mean vertex by this fraction.
 MASK_GROWTH = 0.1
 #: Colour of that paint (RGB).
 MASK_RGB = (120, 120, 120)
