@@ -121,6 +121,21 @@ def gap_anchor_variants(base) -> dict:
     return out
 
 
+#: ``FitConfig.gap_root_fraction`` values the tuning scripts try.
+GAP_ROOT_FRACTIONS = (0.1, 0.25, 0.5, 0.75)
+
+
+def gap_root_weak_variants(base) -> dict:
+    """``base`` with the root solved over frames without evidence only (the default before) and
+    over the frames of weak evidence too, under each of ``GAP_ROOT_FRACTIONS`` of the
+    track's median summed confidence (``FitConfig.gap_root_fraction``)."""
+    out = {"root solved over frames without evidence only (the default before)": dataclasses.replace(
+        base, gap_root_fraction=None)}
+    out.update({f"root solved over frames under {f:g} x the median confidence too": dataclasses.replace(
+        base, gap_root_fraction=f) for f in GAP_ROOT_FRACTIONS})
+    return out
+
+
 #: ``StageConfig.lr_anneal`` and ``lr_warmup`` fractions the tuning scripts try (every stage).
 LR_ANNEAL_FRACTIONS = (0.1, 0.2, 0.33, 0.5)
 LR_WARMUP_FRACTIONS = (0.05, 0.1, 0.2)
@@ -246,7 +261,7 @@ def shared_variants(base) -> dict:
     weight, the initial shape, the initial IK's warm sweeps, stage 2's orientation terms, its
     acceleration terms, the orientation over gaps, the local pose's acceleration."""
     out: dict = {}
-    for family in (kp2d_reference_variants, gap_root_variants, gap_anchor_variants, lr_schedule_variants,
+    for family in (kp2d_reference_variants, gap_root_variants, gap_root_weak_variants, gap_anchor_variants, lr_schedule_variants,
                    prior_weight_variants, init_shape_variants, init_ik_variants, orientation_variants,
                    acceleration_variants, gap_orientation_variants, pose_acceleration_variants):
         out.update(family(base))

@@ -476,6 +476,38 @@ def test_2d_weight_for_a_reference_hand_size(sim, model):
         dataclasses.replace(base, kp2d_reference_px=0.0)
 
 
+def test_gap_root_fraction_solves_the_root_over_weak_frames_too(sim, model):
+    """``gap_root_fraction``: frames with evidence whose summed confidence is below that
+    fraction of the track's median get the root of the gap solve (the minimiser of the last
+    stage's smoothness terms given the other frames), as frames without evidence do; without
+    it Adam leaves them elsewhere."""
+    from handmotion.fit import gaps
+    from handmotion.fit.evidence import Evidence
+
+    conf = sim.observations.confidence.copy()
+    has = conf.sum(-1) > 0
+    weak = np.zeros_like(has)
+    weak[np.flatnonzero(has)[3:40:6]] = True  # every sixth frame with evidence: a tenth of its confidence
+    conf[weak] *= 0.1
+    obs = sim.observations.replace(confidence=conf)
+    evidence = Evidence.from_observations(obs)
+    free = (~(evidence.confidence.sum(-1) > 0) & ~initialize(evidence, model).present) | torch.as_tensor(weak)
+    base = dataclasses.replace(preset("fast", iterations=(5, 20)), gap_transl_accel=None, gap_orient_accel=None)
+    plain = fit(obs, config=dataclasses.replace(base, gap_root_fraction=None), model=model).motion
+    solved = fit(obs, config=dataclasses.replace(base, gap_root_fraction=0.5), model=model).motion
+    w = base.stages[-1].weights
+    assert torch.allclose(gaps.solve_path(solved.transl, free, evidence.frame_rate, w.transl_smooth, w.transl_accel),
+                          solved.transl, atol=1e-6)
+    assert torch.allclose(gaps.solve_rotations(solved.global_orient, free, evidence.frame_rate, w.orient_smooth,
+                                               w.orient_accel), solved.global_orient, atol=1e-5)
+    unsolved = gaps.solve_path(plain.transl, free, evidence.frame_rate, w.transl_smooth, w.transl_accel)
+    assert (unsolved - plain.transl)[torch.as_tensor(weak)].abs().max() > 1e-4
+    with pytest.raises(ValueError, match="gap_root_fraction"):
+        dataclasses.replace(base, gap_root_fraction=0.0)
+    assert preset("default").gap_root_fraction == preset("fast").gap_root_fraction == 0.25
+    assert preset("paper").gap_root_fraction is None
+
+
 def test_solved_gap_root_is_the_minimiser_of_its_smoothness(sim, model):
     """``solve_gap_root``: on the frames with neither evidence nor an initial estimate, the
     returned translation and orientation are the minimiser of the last stage's smoothness

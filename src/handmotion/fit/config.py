@@ -196,6 +196,10 @@ class FitConfig:
     # of the track's median (over frames with evidence) do not anchor the SLERP, they are
     # filled as gap frames are (None: every frame with evidence anchors it)
     gap_anchor_fraction: float | None = None
+    # with solve_gap_root: frames whose summed keypoint confidence is below this fraction of
+    # the track's median (over frames with evidence) have their root solved as gap frames'
+    # is, from the stronger frames either side (None: only frames without evidence)
+    gap_root_fraction: float | None = None
     # after each stage, the orientation and translation of frames with neither evidence nor
     # an initial estimate are replaced by the exact minimiser of the stage's smoothness
     # terms there (fit/gaps.py); False: what Adam left there (the paper)
@@ -235,6 +239,8 @@ class FitConfig:
             raise ValueError(f"gap_orient_accel must be >= 0 or None, got {self.gap_orient_accel}")
         if self.gap_anchor_fraction is not None and not self.gap_anchor_fraction > 0:
             raise ValueError(f"gap_anchor_fraction must be > 0 or None, got {self.gap_anchor_fraction}")
+        if self.gap_root_fraction is not None and not self.gap_root_fraction > 0:
+            raise ValueError(f"gap_root_fraction must be > 0 or None, got {self.gap_root_fraction}")
         if self.kp2d_reference_px is not None and not self.kp2d_reference_px > 0:
             raise ValueError(f"kp2d_reference_px must be > 0 or None, got {self.kp2d_reference_px}")
         if self.init_shape_sd_m is not None and not self.init_shape_sd_m > 0:
@@ -455,6 +461,12 @@ DEFAULT_GAP_ORIENT_ACCEL = 0.1
 #: Chosen on the rendered, video and real-motion tuning splits against 0.25, 0.5, 0.9, 1
 #: and 1.25 (docs/benchmarks.md, "Weak frames over gaps").
 DEFAULT_GAP_ANCHOR_FRACTION = 0.75
+#: ``FitConfig.gap_root_fraction`` of ``default`` and ``fast`` (issue 12; not in the paper):
+#: a frame whose summed keypoint confidence is under a quarter of its track's median has its
+#: root solved from the stronger frames either side, as a gap frame's is. Chosen on the
+#: three tuning splits against 0.1, 0.5 and 0.75 (the video clip "again": two detections
+#: of confidence 0.03-0.09 at an occluder's edge bent the path over the whole cover).
+DEFAULT_GAP_ROOT_FRACTION = 0.25
 
 
 def preset(name: str = "default", method: str = DEFAULT_METHOD, seed: int = 0,
@@ -481,7 +493,8 @@ def preset(name: str = "default", method: str = DEFAULT_METHOD, seed: int = 0,
                      init_ik_sweeps=None if name == "paper" else DEFAULT_INIT_IK_SWEEPS,
                      solve_gap_root=name != "paper", gap_transl_accel=None if name == "paper" else DEFAULT_GAP_TRANSL_ACCEL,
                      gap_orient_accel=None if name == "paper" else DEFAULT_GAP_ORIENT_ACCEL,
-                     gap_anchor_fraction=None if name == "paper" else DEFAULT_GAP_ANCHOR_FRACTION)
+                     gap_anchor_fraction=None if name == "paper" else DEFAULT_GAP_ANCHOR_FRACTION,
+                     gap_root_fraction=None if name == "paper" else DEFAULT_GAP_ROOT_FRACTION)
 
 
 def without_pose_residual(config: FitConfig) -> FitConfig:

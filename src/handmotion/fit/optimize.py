@@ -96,8 +96,10 @@ class _Problem:
         self.gap_neighbours = gap_neighbours(self.has_evidence, self.times_s.to(self.device)) if bridged else None
         m = init.motion.to(dtype, self.device)
         self.init_present = init.present.to(self.device)
-        # (T,) frames where only the root's smoothness terms act on it (solve_gap_root)
-        self.root_free = ~self.has_evidence & ~self.init_present
+        # (T,) frames where only the root's smoothness terms act on it (solve_gap_root): neither
+        # evidence nor an initial estimate, and the frames of weak evidence (gap_root_fraction)
+        self.root_free = (~self.has_evidence & ~self.init_present) | (
+            self.has_evidence & ~self.strong_frames(config.gap_root_fraction))
         self.orient_init = axis_angle_to_rotmat(m.global_orient)
         self.transl_init = m.transl.clone()
         self.pose_init_aa = m.hand_pose.clone()
@@ -166,15 +168,20 @@ class _Problem:
             return r
         return fill_gaps_linear(r, self.has_evidence, neighbours=self.gap_neighbours)
 
-    def pose_anchors(self) -> torch.Tensor:
-        """(T,) bool frames that keep their fitted local pose under ``gap_pose`` "slerp": the
-        frames with evidence, less those whose summed confidence is below
-        ``gap_anchor_fraction`` of the track's median (all of them where none would reach it)."""
-        if self.config.gap_anchor_fraction is None or not bool(self.has_evidence.any()):
+    def strong_frames(self, fraction: float | None) -> torch.Tensor:
+        """(T,) bool frames with evidence whose summed keypoint confidence is at least
+        ``fraction`` of the track's median over them (every frame with evidence where
+        ``fraction`` is None or no frame would reach it)."""
+        if fraction is None or not bool(self.has_evidence.any()):
             return self.has_evidence
         strength = self.confidence.sum(-1)  # (T,) summed keypoint confidence
-        anchors = self.has_evidence & (strength >= self.config.gap_anchor_fraction * strength[self.has_evidence].median())
-        return anchors if bool(anchors.any()) else self.has_evidence
+        strong = self.has_evidence & (strength >= fraction * strength[self.has_evidence].median())
+        return strong if bool(strong.any()) else self.has_evidence
+
+    def pose_anchors(self) -> torch.Tensor:
+        """(T,) bool frames that keep their fitted local pose under ``gap_pose`` "slerp":
+        ``strong_frames`` at ``gap_anchor_fraction``."""
+        return self.strong_frames(self.config.gap_anchor_fraction)
 
     def fill_gap_pose(self, pose_aa: torch.Tensor, anchors: torch.Tensor) -> torch.Tensor:
         """(T, 15, 3) axis-angle local pose with the frames outside ``anchors`` (T,)
