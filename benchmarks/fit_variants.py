@@ -126,10 +126,10 @@ GAP_ROOT_FRACTIONS = (0.1, 0.25, 0.5, 0.75)
 
 
 def gap_root_weak_variants(base) -> dict:
-    """``base`` with the root solved over frames without evidence only (the default before) and
+    """``base`` with the root solved over frames without evidence only (the default) and
     over the frames of weak evidence too, under each of ``GAP_ROOT_FRACTIONS`` of the
     track's median summed confidence (``FitConfig.gap_root_fraction``)."""
-    out = {"root solved over frames without evidence only (the default before)": dataclasses.replace(
+    out = {"root solved over frames without evidence only (the default)": dataclasses.replace(
         base, gap_root_fraction=None)}
     out.update({f"root solved over frames under {f:g} x the median confidence too": dataclasses.replace(
         base, gap_root_fraction=f) for f in GAP_ROOT_FRACTIONS})

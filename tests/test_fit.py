@@ -504,8 +504,7 @@ def test_gap_root_fraction_solves_the_root_over_weak_frames_too(sim, model):
     assert (unsolved - plain.transl)[torch.as_tensor(weak)].abs().max() > 1e-4
     with pytest.raises(ValueError, match="gap_root_fraction"):
         dataclasses.replace(base, gap_root_fraction=0.0)
-    assert preset("default").gap_root_fraction == preset("fast").gap_root_fraction == 0.25
-    assert preset("paper").gap_root_fraction is None
+    assert all(preset(name).gap_root_fraction is None for name in ("default", "fast", "paper"))  # tried, not shipped
 
 
 def test_solved_gap_root_is_the_minimiser_of_its_smoothness(sim, model):

@@ -198,7 +198,9 @@ class FitConfig:
     gap_anchor_fraction: float | None = None
     # with solve_gap_root: frames whose summed keypoint confidence is below this fraction of
     # the track's median (over frames with evidence) have their root solved as gap frames'
-    # is, from the stronger frames either side (None: only frames without evidence)
+    # is, from the stronger frames either side (None: only frames without evidence; no
+    # preset sets it: tried on issue 12 and not shipped, docs/benchmarks.md "The root over
+    # weak frames")
     gap_root_fraction: float | None = None
     # after each stage, the orientation and translation of frames with neither evidence nor
     # an initial estimate are replaced by the exact minimiser of the stage's smoothness
@@ -461,12 +463,6 @@ DEFAULT_GAP_ORIENT_ACCEL = 0.1
 #: Chosen on the rendered, video and real-motion tuning splits against 0.25, 0.5, 0.9, 1
 #: and 1.25 (docs/benchmarks.md, "Weak frames over gaps").
 DEFAULT_GAP_ANCHOR_FRACTION = 0.75
-#: ``FitConfig.gap_root_fraction`` of ``default`` and ``fast`` (issue 12; not in the paper):
-#: a frame whose summed keypoint confidence is under a quarter of its track's median has its
-#: root solved from the stronger frames either side, as a gap frame's is. Chosen on the
-#: three tuning splits against 0.1, 0.5 and 0.75 (the video clip "again": two detections
-#: of confidence 0.03-0.09 at an occluder's edge bent the path over the whole cover).
-DEFAULT_GAP_ROOT_FRACTION = 0.25
 
 
 def preset(name: str = "default", method: str = DEFAULT_METHOD, seed: int = 0,
@@ -493,8 +489,7 @@ def preset(name: str = "default", method: str = DEFAULT_METHOD, seed: int = 0,
                      init_ik_sweeps=None if name == "paper" else DEFAULT_INIT_IK_SWEEPS,
                      solve_gap_root=name != "paper", gap_transl_accel=None if name == "paper" else DEFAULT_GAP_TRANSL_ACCEL,
                      gap_orient_accel=None if name == "paper" else DEFAULT_GAP_ORIENT_ACCEL,
-                     gap_anchor_fraction=None if name == "paper" else DEFAULT_GAP_ANCHOR_FRACTION,
-                     gap_root_fraction=None if name == "paper" else DEFAULT_GAP_ROOT_FRACTION)
+                     gap_anchor_fraction=None if name == "paper" else DEFAULT_GAP_ANCHOR_FRACTION)
 
 
 def without_pose_residual(config: FitConfig) -> FitConfig:
