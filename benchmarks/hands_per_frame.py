@@ -36,9 +36,7 @@ def main() -> None:
     for name in names:
         t0 = time.perf_counter()
         counts = np.zeros(3, dtype=int)
-        with HandTracker(max_num_hands=DETECTOR_OPTIONS["max_num_hands"],
-                         model_complexity=DETECTOR_OPTIONS["model_complexity"],
-                         min_detection_confidence=DETECTOR_OPTIONS["min_detection_confidence"]) as tracker:
+        with HandTracker(**DETECTOR_OPTIONS) as tracker:
             for frame in painted_frames(paths[name], None):
                 counts[len(tracker(frame.image_rgb))] += 1
             beside = getattr(tracker, "n_beside_searches", "-")

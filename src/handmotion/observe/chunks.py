@@ -75,6 +75,11 @@ class ChunkResult:
     n_found_beside: int = 0
 
 
+#: ChunkResult's counters, each the HandTracker counter it is read from (summed over chunks).
+_COUNTERS = {"n_duplicates": "n_merged", "n_searches": "n_searches", "n_unconfirmed": "n_unconfirmed",
+             "n_beside_searches": "n_beside_searches", "n_found_beside": "n_found_beside"}
+
+
 def default_workers(n_frames: int) -> int:
     """Detection processes for a video of ``n_frames``: one per available CPU (at most
     ``MAX_WORKERS``), each with at least ``MIN_CHUNK_FRAMES`` frames."""
@@ -100,9 +105,8 @@ def detect_stream(frames_in: Iterable[Frame], tracker_options: dict[str, Any], t
             result.times.append(frame.time_s)
             if len(result.frames) % PROGRESS_EVERY == 0:
                 report(PROGRESS_EVERY)
-        result.n_searches, result.n_duplicates = tracker.n_searches, tracker.n_merged
-        result.n_unconfirmed = tracker.n_unconfirmed
-        result.n_beside_searches, result.n_found_beside = tracker.n_beside_searches, tracker.n_found_beside
+        for field, counter in _COUNTERS.items():
+            setattr(result, field, getattr(tracker, counter))
     report(len(result.frames) % PROGRESS_EVERY)
     return result
 
@@ -175,11 +179,8 @@ def run_chunks(jobs: list[ChunkJob], progress: bool) -> ChunkResult:
     for i in range(len(jobs)):
         joined.frames += results[i].frames
         joined.times += results[i].times
-        joined.n_duplicates += results[i].n_duplicates
-        joined.n_searches += results[i].n_searches
-        joined.n_unconfirmed += results[i].n_unconfirmed
-        joined.n_beside_searches += results[i].n_beside_searches
-        joined.n_found_beside += results[i].n_found_beside
+        for field in _COUNTERS:
+            setattr(joined, field, getattr(joined, field) + getattr(results[i], field))
     return joined
 
 

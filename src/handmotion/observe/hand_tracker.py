@@ -49,7 +49,7 @@ import cv2
 import numpy as np
 
 from handmotion.observe.detection import HandDetection
-from handmotion.observe.landmark_model import HandRoi, LandmarkModel, roi_from_keypoints
+from handmotion.observe.landmark_model import HandRoi, LandmarkModel, LandmarkResult, roi_from_keypoints
 from handmotion.observe.mediapipe_detector import MediaPipeHandDetector
 from handmotion.observe.tracking import DUPLICATE_DISTANCE, keypoint_distance
 
@@ -80,10 +80,12 @@ def _is_new(det: HandDetection, kept: list[HandDetection]) -> bool:
     return all(keypoint_distance(det, other) >= DUPLICATE_DISTANCE for other in kept)
 
 
-def detection_from_landmarks(keypoints_px: np.ndarray, right_prob: float, world_m: np.ndarray) -> HandDetection:
-    """A HandDetection from the landmark network's output for one crop."""
+def detection_from_landmarks(out: LandmarkResult, i: int) -> HandDetection:
+    """A HandDetection from the landmark network's output ``out`` for its ``i``-th crop
+    (keypoints (21, 2) px, world landmarks (21, 3) m, the side from its right-hand probability)."""
+    right_prob = float(out.right_prob[i])
     side = "right" if right_prob >= 0.5 else "left"
-    return HandDetection(keypoints_px, side, right_prob if side == "right" else 1.0 - right_prob, world_m)
+    return HandDetection(out.keypoints_px[i], side, right_prob if side == "right" else 1.0 - right_prob, out.world_m[i])
 
 
 class HandTracker:
@@ -140,7 +142,7 @@ class HandTracker:
                 if out.presence[i] < self.min_tracking_confidence:
                     lost = True
                     continue
-                det = detection_from_landmarks(out.keypoints_px[i], float(out.right_prob[i]), out.world_m[i])
+                det = detection_from_landmarks(out, i)
                 if _is_new(det, tracked):
                     tracked.append(det)
                 else:
@@ -174,7 +176,7 @@ class HandTracker:
         if not found:
             return []
         out = self.landmarks(image_rgb, [roi_from_keypoints(d.keypoints2d_px) for d in found])
-        kept = [(detection_from_landmarks(out.keypoints_px[i], float(out.right_prob[i]), out.world_m[i]) if reread else d)
+        kept = [(detection_from_landmarks(out, i) if reread else d)
                 for i, d in enumerate(found) if out.presence[i] >= self.min_tracking_confidence]
         self.n_unconfirmed += len(found) - len(kept)
         return kept
