@@ -6,8 +6,7 @@ report split and are refused) rendered and detected exactly as ``handmotion benc
 The detections do not depend on the fit settings, so each recording is rendered and run
 through ``pipeline.run`` once; the fitted track's Observations, ground truth and occluder
 mask are kept in ``--cache`` (a pickle per recording; the default folder is named after
-the tracker and the crop TTA, ``hand_tracker.TRACKER_ID`` and ``tta.CROP_TTA_ID``, whose
-detections it holds) and every variant
+the tracker, ``hand_tracker.TRACKER_ID``, whose detections it holds) and every variant
 refits them.
 Printed per variant, PA-MPJPE (mm) against the rendered motion's joints: the fit over all
 frames and over the occluded frames, on the tracks fitted as right hands (the rendered
@@ -41,7 +40,6 @@ from handmotion.fit import fit, preset
 from handmotion.hand import load_hand_model
 from handmotion.motion.datasets.trajectories import leap_training_recordings
 from handmotion.observe.hand_tracker import TRACKER_ID
-from handmotion.observe.tta import CROP_TTA_ID
 from handmotion.prior import load_prior
 from handmotion.rendered import FULL, evaluate_recording, fitted_joints, flexion_r
 from handmotion.runtime import shared_data_root
@@ -49,8 +47,8 @@ from handmotion.runtime import shared_data_root
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from fit_variants import handedness_variants, pick, replace_stage, residual_variants, shared_variants  # noqa: E402
 
-#: Where the detections are cached by default: one folder per tracker and crop TTA (their detections differ).
-DEFAULT_CACHE = Path("out/cache/rendered_tuning") / f"{TRACKER_ID}_{CROP_TTA_ID}"
+#: Where the detections are cached by default: one folder per tracker (its detections differ).
+DEFAULT_CACHE = Path("out/cache/rendered_tuning") / TRACKER_ID
 #: Seed offset of the tuning renders (the report split's is 700).
 SEED_OFFSET = 800
 

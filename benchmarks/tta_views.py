@@ -11,7 +11,7 @@ both found the hand (nearest hand), per keypoint and overall; CPU ms per frame o
 Table 2, on every ``--every``-th frame of the shared video and every ``--asl-every``-th
 frame of the ASL clips, for the tracker's detections: the reference confidence is the
 paper's TTA (11 whole-frame views through static-mode MediaPipe, gamma 4 px); each row
-is crop TTA (``tta.crop_tta``) with the first N of 11 views, with the full or the
+is crop TTA (``tta.crop_tta_sigma``) with the first N of 11 views, with the full or the
 lite landmark network: Pearson r and mean |difference| against the reference, r
 against crop TTA with 11 views of the same network (how much of the 11-view signal N
 views keep), mean confidence, CPU ms per frame for the views.

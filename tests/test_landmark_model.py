@@ -16,7 +16,7 @@ from handmotion.observe import hand_tracker
 from handmotion.observe.detection import HandDetection
 from handmotion.observe.landmark_model import (INPUT_SIZE, ROI_SCALE, HandRoi, LandmarkResult, crop_affine,
                                                roi_from_keypoints)
-from handmotion.observe.tta import DEFAULT_ROTATION_DEG, DEFAULT_SCALE, crop_tta, keypoint_sigma_px
+from handmotion.observe.tta import DEFAULT_ROTATION_DEG, DEFAULT_SCALE, crop_tta_sigma, keypoint_sigma_px
 
 
 def upright_hand(center=(300.0, 200.0), size=100.0) -> np.ndarray:
@@ -227,14 +227,10 @@ def test_a_hand_touching_a_tracked_one_is_found_with_the_tracked_one_painted_out
 def test_crop_tta_recovers_a_known_spread_from_turned_and_zoomed_crops() -> None:
     a, b = upright_hand((200.0, 200.0)), upright_hand((600.0, 200.0), 80.0)
     net = FakeLandmarks([a, b], offset=1.5)
-    dets = [HandDetection(a + 4.0, "right", 0.9), HandDetection(b, "left", 0.8)]
-    (sig_a, kp_a), (sig_b, kp_b) = crop_tta(np.zeros((480, 800, 3), np.uint8), dets, net, np.random.default_rng(0),
-                                            n_views=6)
+    dets = [HandDetection(a, "right", 0.9), HandDetection(b, "left", 0.8)]
+    sig_a, sig_b = crop_tta_sigma(np.zeros((480, 800, 3), np.uint8), dets, net, np.random.default_rng(0), n_views=6)
     np.testing.assert_allclose(sig_a, 1.5)  # +-1.5 px per axis over an even number of views
     np.testing.assert_allclose(sig_b, 1.5)
-    # keypoints: the median of the detection's own (a + 4 px) and its six views' (a -+ 1.5 px)
-    np.testing.assert_allclose(kp_a, a + 1.5)
-    np.testing.assert_allclose(kp_b, b)  # b's own keypoints sit between its views' b - 1.5 and b + 1.5
     assert net.calls == 1 and len(net.rois) == 12  # both hands' views in one call
     for det, views in zip(dets, (net.rois[:6], net.rois[6:])):
         base = roi_from_keypoints(det.keypoints2d_px)
@@ -245,11 +241,11 @@ def test_crop_tta_recovers_a_known_spread_from_turned_and_zoomed_crops() -> None
     # the two hands share one set of views; a seeded generator repeats them
     np.testing.assert_allclose([r.rotation_rad for r in net.rois[:6]], [r.rotation_rad for r in net.rois[6:]])
     again = FakeLandmarks([a, b], offset=1.5)
-    crop_tta(np.zeros((480, 800, 3), np.uint8), dets, again, np.random.default_rng(0), n_views=6)
+    crop_tta_sigma(np.zeros((480, 800, 3), np.uint8), dets, again, np.random.default_rng(0), n_views=6)
     assert [r.rotation_rad for r in again.rois] == [r.rotation_rad for r in net.rois]
-    assert crop_tta(np.zeros((4, 4, 3), np.uint8), [], net, np.random.default_rng(0)) == []
+    assert crop_tta_sigma(np.zeros((4, 4, 3), np.uint8), [], net, np.random.default_rng(0)) == []
     with pytest.raises(ValueError, match="at least 2 views"):
-        crop_tta(np.zeros((4, 4, 3), np.uint8), dets, net, np.random.default_rng(0), n_views=1)
+        crop_tta_sigma(np.zeros((4, 4, 3), np.uint8), dets, net, np.random.default_rng(0), n_views=1)
     assert keypoint_sigma_px(np.stack([a, a])).max() == 0.0
 
 

@@ -146,18 +146,17 @@ def cached_detections(
 ) -> tuple[list[list[HandDetection]], np.ndarray]:
     """Per-frame detections (``hand_tracker``, duplicates suppressed) of a clip, with
     ``occluder`` painted on, and the (T,) frame times in seconds. ``tta_views``: keypoint
-    confidence and keypoints from that many test-time-augmented views (``tta.crop_tta``,
-    as ``handmotion fit`` does by default); None: the detector's keypoints and its
-    handedness score as their confidence. Read from ``cache_dir`` when it holds them for the same clip, occluder and
+    confidence from that many test-time-augmented views (as ``handmotion fit`` does by
+    default); None: the detector's handedness score (the keypoints are the same either
+    way). Read from ``cache_dir`` when it holds them for the same clip, occluder and
     settings; computed and stored there otherwise (``cache_dir=None``: always computed,
     nothing stored)."""
     from handmotion.observe.detect import detect_frames
     from handmotion.observe.hand_tracker import TRACKER_ID
-    from handmotion.observe.tta import CROP_TTA_ID
 
     key = json.dumps({"clip": str(Path(path).resolve()), "size": Path(path).stat().st_size, "tracker": TRACKER_ID,
                       "occluder": occluder.key() if occluder else None, "detector": detector_options,
-                      **({"tta_views": int(tta_views), "tta": CROP_TTA_ID} if tta_views else {})}, sort_keys=True)
+                      **({"tta_views": int(tta_views)} if tta_views else {})}, sort_keys=True)
     file = None
     if cache_dir is not None:
         digest = hashlib.sha1(key.encode()).hexdigest()[:16]

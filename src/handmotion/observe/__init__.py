@@ -32,7 +32,7 @@ _EXPORTS: dict[str, str] = {
     "HandTracker": "handmotion.observe.hand_tracker",
     "LandmarkModel": "handmotion.observe.landmark_model",
     "tta_keypoint_sigma": "handmotion.observe.tta",
-    "crop_tta": "handmotion.observe.tta",
+    "crop_tta_sigma": "handmotion.observe.tta",
     "confidence_from_sigma": "handmotion.observe.tta",
     "resolve_intrinsics": "handmotion.observe.detect",
 }

@@ -32,7 +32,7 @@ from tqdm import tqdm
 
 from handmotion.observe.detection import HandDetection
 from handmotion.observe.hand_tracker import HandTracker
-from handmotion.observe.tta import confidence_from_sigma, crop_tta
+from handmotion.observe.tta import confidence_from_sigma, crop_tta_sigma
 from handmotion.observe.video import Frame, iter_frames
 
 #: Detection processes at most, by default, and the fewest frames a process gets.
@@ -97,12 +97,11 @@ def detect_stream(frames_in: Iterable[Frame], tracker_options: dict[str, Any], t
             detections = tracker(frame.image_rgb)
             if tta and detections:
                 rng = np.random.default_rng([seed, frame.index])
-                views = crop_tta(frame.image_rgb, detections, tracker.landmarks, rng, tta_views)
-                detections = [dataclasses.replace(d, keypoints2d_px=kp, keypoint_confidence=confidence_from_sigma(
-                    sigma, tta_gamma_px)) for d, (sigma, kp) in zip(detections, views)]
+                sigmas = crop_tta_sigma(frame.image_rgb, detections, tracker.landmarks, rng, tta_views)
+                confidences = [confidence_from_sigma(sigma, tta_gamma_px) for sigma in sigmas]
             else:
-                detections = [dataclasses.replace(d, keypoint_confidence=np.full(21, d.side_score)) for d in detections]
-            result.frames.append(detections)
+                confidences = [np.full(21, det.side_score) for det in detections]
+            result.frames.append([dataclasses.replace(d, keypoint_confidence=c) for d, c in zip(detections, confidences)])
             result.times.append(frame.time_s)
             if len(result.frames) % PROGRESS_EVERY == 0:
                 report(PROGRESS_EVERY)

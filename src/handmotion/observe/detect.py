@@ -2,10 +2,9 @@
 
 Stages per frame: hand tracking (``hand_tracker``: the landmark network on the
 previous frame's crop, MediaPipe's palm detector only where it is needed; tracked hands
-that converge onto one are merged) -> optional test-time augmentation (the landmark
-network on turned and zoomed crops, ``tta.crop_tta``: keypoint confidence from the
-views' spread, keypoints the median of the detection's and the views'); then over the
-whole video: linking into tracks and one handedness per track.
+that converge onto one are merged) -> optional test-time-augmentation confidence (the landmark
+network on turned and zoomed crops, ``tta.crop_tta_sigma``); then over the whole
+video: linking into tracks and one handedness per track.
 
 Frames are processed in contiguous chunks, one process per chunk (``workers``); a
 chunk's tracker starts with a palm-detector search, so results differ from a
@@ -270,7 +269,6 @@ def detect(
         "min_detection_confidence": min_detection_confidence, "mirrored_input": mirrored_input,
         "max_gap_s": max_gap_s, "seed": seed, "max_frames": max_frames, "workers": n_workers,
         "search_interval": search_interval, "tta_views_on": "crops of the hand (landmark network)" if tta else None,
-        "keypoints": "median of the detection and its TTA views" if tta else "the detection's",
         "confidence_source": "tta" if tta else "detector handedness score",
     }
     meta = {

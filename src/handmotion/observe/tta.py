@@ -21,7 +21,7 @@ detector's score. The frame's own keypoints stay the un-augmented detection.
 
 The views are independent images: the detector must be in static-image mode.
 
-Crop views (``crop_tta``, what ``detect`` runs). The whole-frame views above
+Crop views (``crop_tta_sigma``, what ``detect`` runs). The whole-frame views above
 run the whole detector (palm detector included) per view. The landmark network alone
 sees only a crop around the hand (``landmark_model.roi_from_keypoints``), so the same
 augmentation is applied to that crop instead: each view is the hand's crop turned by
@@ -32,13 +32,6 @@ fallback). Rotating a whole frame is not the same perturbation: MediaPipe re-der
 upright crop from each view's palm detection, so the whole-frame views mostly measure
 how the palm detector's crop moves, the crop views how the landmark network responds
 to a turned and rescaled hand; docs/speed.md compares the two confidences.
-
-Crop views also give the keypoints (``crop_tta``): per coordinate, the median of the
-detection's own keypoints and its views' (``n_views + 1`` samples). The views see the
-hand turned and zoomed, so part of the landmark network's error changes from view to
-view, and the median removes some of it: on the rendered protocol's tuning split the fit
-on these keypoints lands closer to the rendered truth than on the detection's own
-(docs/benchmarks.md, "TTA keypoints"). The whole-frame views leave the keypoints alone.
 """
 
 from __future__ import annotations
@@ -62,9 +55,6 @@ DEFAULT_SCALE = (0.9, 1.1)
 DEFAULT_GAMMA_PX = 4.0
 #: A view's detection is matched to a frame detection only within this many hand sizes.
 MATCH_GATE = 0.5
-#: Names what ``crop_tta`` gives (confidence and keypoints); caches of detections with
-#: crop TTA key on it (change it when those change).
-CROP_TTA_ID = "crop-views-median-keypoints"
 
 
 def sample_view_angles(
@@ -173,16 +163,15 @@ def crop_view_keypoints(
     return landmarks(image_rgb, views).keypoints_px.reshape(len(detections), n_views, 21, 2)
 
 
-def crop_tta(
+def crop_tta_sigma(
     image_rgb: np.ndarray,
     detections: Sequence[HandDetection],
     landmarks: LandmarkModel,
     rng: np.random.Generator,
     n_views: int = TTA_VIEWS,
-) -> list[tuple[np.ndarray, np.ndarray]]:
-    """Per detection of the frame: (sigma (21,) pixels over ``n_views`` >= 2 crop views,
-    keypoints (21, 2) pixels: the per-coordinate median of the detection's own keypoints
-    and its views'), from ``crop_view_keypoints`` (see the module docstring).
+) -> list[np.ndarray]:
+    """Per detection of the frame: sigma (21,) pixels over ``n_views`` >= 2 crop views
+    (``crop_view_keypoints``; see the module docstring).
 
     Args:
         image_rgb: (H, W, 3) uint8 frame.
@@ -194,6 +183,4 @@ def crop_tta(
         raise ValueError(f"need at least 2 views, got {n_views}")
     if not detections:
         return []
-    views = crop_view_keypoints(image_rgb, detections, landmarks, rng, n_views)  # (D, V, 21, 2)
-    return [(keypoint_sigma_px(kp), np.median(np.concatenate([d.keypoints2d_px[None], kp]), axis=0))
-            for d, kp in zip(detections, views)]
+    return [keypoint_sigma_px(kp) for kp in crop_view_keypoints(image_rgb, detections, landmarks, rng, n_views)]
