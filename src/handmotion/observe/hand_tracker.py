@@ -30,7 +30,11 @@ detector a second time on the frame with the tracked hands painted out
 unpainted frame (a hand's fingers cut by the paint would give a hand fragment) and kept
 if present there and not a tracked hand (``n_beside_searches``, ``n_found_beside``).
 On the shared ASL clips this finds the lower hand of "night" and the palm-to-palm hands
-of "book" (docs/video_frontend.md).
+of "book" (docs/video_frontend.md). Where nothing is beside the tracked hands (a one-hand
+video) that second search doubles the palm detector's cost, so after
+``BESIDE_PATIENCE`` second searches in a row that found nothing, with the same number of
+hands tracked, it runs on every ``BESIDE_BACKOFF``-th search frame only, until that
+number changes (a hand lost or found).
 
 A search's detections that coincide with a tracked hand (mean keypoint distance below
 ``DUPLICATE_DISTANCE`` hand sizes) are dropped in favour of the tracked one, as
@@ -55,13 +59,17 @@ from handmotion.observe.tracking import DUPLICATE_DISTANCE, keypoint_distance
 
 #: Names what this tracker computes; caches of its detections key on it (change it when
 #: the detections it gives change).
-TRACKER_ID = "landmark-network-tracker-3"
+TRACKER_ID = "landmark-network-tracker-4"
 #: Frames between palm-detector searches while fewer than the maximum of hands are tracked.
 DEFAULT_SEARCH_INTERVAL = 5
 #: The second search paints each tracked hand's keypoint hull out, grown about its mean vertex by this fraction.
 MASK_GROWTH = 0.1
 #: Colour of that paint (RGB).
 MASK_RGB = (120, 120, 120)
+#: Second searches in a row that may find nothing before they back off to ...
+BESIDE_PATIENCE = 3
+#: ... one on every this many search frames (while the number of tracked hands stays the same).
+BESIDE_BACKOFF = 4
 
 
 def paint_out(image_rgb: np.ndarray, hands: list[HandDetection], growth: float = MASK_GROWTH) -> np.ndarray:
@@ -132,6 +140,8 @@ class HandTracker:
         self.n_beside_searches = 0
         #: Hands so far found by those searches (and kept).
         self.n_found_beside = 0
+        self._beside_misses = 0  # second searches in a row that found nothing, since the number of hands changed
+        self._beside_wait = 0  # search frames since the last second search, once backed off
 
     def __call__(self, image_rgb: np.ndarray) -> list[HandDetection]:
         tracked: list[HandDetection] = []
@@ -154,20 +164,33 @@ class HandTracker:
             for det in self._confirmed(image_rgb, [d for d in self._search(image_rgb) if _is_new(d, tracked)]):
                 if len(tracked) < self.max_num_hands and _is_new(det, tracked):
                     tracked.append(det)
-            if tracked and len(tracked) < self.max_num_hands:
+            if tracked and len(tracked) < self.max_num_hands and self._beside_due():
                 self._search_beside(image_rgb, tracked)
+        if len(tracked) != len(self._rois):  # a hand lost or found: the second search starts afresh
+            self._beside_misses = self._beside_wait = 0
         self._rois = [roi_from_keypoints(d.keypoints2d_px) for d in tracked]
         return tracked
+
+    def _beside_due(self) -> bool:
+        """Whether this search frame runs the second search: always until ``BESIDE_PATIENCE``
+        of them in a row found nothing since the number of tracked hands last changed, then
+        on every ``BESIDE_BACKOFF``-th search frame (module docstring)."""
+        if self._beside_misses < BESIDE_PATIENCE:
+            return True
+        self._beside_wait = (self._beside_wait + 1) % BESIDE_BACKOFF
+        return self._beside_wait == 0
 
     def _search_beside(self, image_rgb: np.ndarray, tracked: list[HandDetection]) -> None:
         """Add to ``tracked`` the hands the palm detector finds with the ``tracked`` ones
         painted out (module docstring), as the landmark network reads them on the unpainted frame."""
         self.n_beside_searches += 1
+        before = len(tracked)
         found = [d for d in self._search(paint_out(image_rgb, tracked)) if _is_new(d, tracked)]
         for det in self._confirmed(image_rgb, found, reread=True):
             if len(tracked) < self.max_num_hands and _is_new(det, tracked):
                 tracked.append(det)
                 self.n_found_beside += 1
+        self._beside_misses = self._beside_misses + 1 if len(tracked) == before else 0
 
     def _confirmed(self, image_rgb: np.ndarray, found: list[HandDetection], reread: bool = False) -> list[HandDetection]:
         """The detections of ``found`` whose own crop holds a hand for the landmark network
@@ -187,7 +210,9 @@ class HandTracker:
                 "min_tracking_confidence": self.min_tracking_confidence, "search_interval": self.search_interval,
                 "search_detections": "confirmed by the landmark network on their own crop",
                 "search_beside_tracked": f"again with the tracked hands painted out (hull grown by {MASK_GROWTH:g}), "
-                                         "what it finds re-read by the landmark network"}
+                                         "what it finds re-read by the landmark network; after "
+                                         f"{BESIDE_PATIENCE} such searches in a row without a find, on every "
+                                         f"{BESIDE_BACKOFF}th search frame until the number of tracked hands changes"}
 
     def close(self) -> None:
         self._search.close()
