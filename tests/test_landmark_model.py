@@ -224,6 +224,39 @@ def test_a_hand_touching_a_tracked_one_is_found_with_the_tracked_one_painted_out
     assert len(lone(image)) == 1 and lone.n_beside_searches == 1 and lone.n_found_beside == 0
 
 
+def test_the_search_beside_a_tracked_hand_backs_off_while_it_finds_nothing(monkeypatch) -> None:
+    a, b = upright_hand((200.0, 200.0)), upright_hand((290.0, 220.0))
+    search = SalientSearch([a])
+    monkeypatch.setattr(hand_tracker, "MediaPipeHandDetector", lambda **kw: search)
+    monkeypatch.setattr(hand_tracker, "LandmarkModel", lambda complexity: FakeLandmarks([a, b]))
+    image = np.zeros((480, 800, 3), np.uint8)
+    tracker = hand_tracker.HandTracker(max_num_hands=2, search_interval=1)
+    beside = []
+    for _ in range(9):
+        assert len(tracker(image)) == 1
+        beside.append(tracker.n_beside_searches)
+    # every frame searches; the second search runs on every one until BESIDE_PATIENCE in a row found
+    # nothing (counted from frame 2: on frame 1 the hand itself was found), then on every BESIDE_BACKOFF-th
+    assert tracker.n_searches == 9
+    assert hand_tracker.BESIDE_PATIENCE == 3 and hand_tracker.BESIDE_BACKOFF == 4
+    assert beside == [1, 2, 3, 4, 4, 4, 4, 5, 5]
+    # a hand appears beside the tracked one: found on the next second search that is due, not before
+    search.hands = [a, b]
+    counts = [len(tracker(image)) for _ in range(3)]
+    assert counts == [1, 1, 2] and tracker.n_found_beside == 1
+    # backed off again, then the plain search finds the second hand and it is lost again: the number of
+    # tracked hands changed, so the second search runs at once (backed off, it would wait 2 more frames)
+    search.hands, again = [a], hand_tracker.HandTracker(max_num_hands=2, search_interval=1)
+    for _ in range(9):
+        again(image)
+    search.hands = [b, a]  # the palm detector now sees b first
+    assert len(again(image)) == 2 and again.n_found_beside == 0
+    again.landmarks = FakeLandmarks([a], reach_px=30.0)
+    search.hands = [a]
+    before = again.n_beside_searches
+    assert len(again(image)) == 1 and again.n_beside_searches == before + 1
+
+
 def test_crop_tta_recovers_a_known_spread_from_turned_and_zoomed_crops() -> None:
     a, b = upright_hand((200.0, 200.0)), upright_hand((600.0, 200.0), 80.0)
     net = FakeLandmarks([a, b], offset=1.5)
