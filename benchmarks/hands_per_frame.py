@@ -18,9 +18,10 @@ import time
 
 import numpy as np
 
-from handmotion.evaluate.video_clips import clip_paths, painted_frames
+from handmotion.evaluate.video_clips import clip_paths
 from handmotion.evaluate.video_protocol import DETECTOR_OPTIONS
 from handmotion.observe.hand_tracker import HandTracker
+from handmotion.observe.video import iter_frames
 from handmotion.runtime import shared_data_root
 
 
@@ -37,7 +38,7 @@ def main() -> None:
         t0 = time.perf_counter()
         counts = np.zeros(3, dtype=int)
         with HandTracker(**DETECTOR_OPTIONS) as tracker:
-            for frame in painted_frames(paths[name], None):
+            for frame in iter_frames(paths[name]):
                 counts[len(tracker(frame.image_rgb))] += 1
             beside = getattr(tracker, "n_beside_searches", "-")
             found = getattr(tracker, "n_found_beside", "-")

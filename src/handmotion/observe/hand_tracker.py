@@ -161,9 +161,8 @@ class HandTracker:
         if len(tracked) < self.max_num_hands and (not tracked or lost or self._since_search >= self.search_interval):
             self.n_searches += 1
             self._since_search = 0
-            for det in self._confirmed(image_rgb, [d for d in self._search(image_rgb) if _is_new(d, tracked)]):
-                if len(tracked) < self.max_num_hands and _is_new(det, tracked):
-                    tracked.append(det)
+            found = [d for d in self._search(image_rgb) if _is_new(d, tracked)]
+            self._add_new(tracked, self._confirmed(image_rgb, found))
             if tracked and len(tracked) < self.max_num_hands and self._beside_due():
                 self._search_beside(image_rgb, tracked)
         if len(tracked) != len(self._rois):  # a hand lost or found: the second search starts afresh
@@ -184,13 +183,19 @@ class HandTracker:
         """Add to ``tracked`` the hands the palm detector finds with the ``tracked`` ones
         painted out (module docstring), as the landmark network reads them on the unpainted frame."""
         self.n_beside_searches += 1
-        before = len(tracked)
         found = [d for d in self._search(paint_out(image_rgb, tracked)) if _is_new(d, tracked)]
-        for det in self._confirmed(image_rgb, found, reread=True):
+        added = self._add_new(tracked, self._confirmed(image_rgb, found, reread=True))
+        self.n_found_beside += added
+        self._beside_misses = 0 if added else self._beside_misses + 1
+
+    def _add_new(self, tracked: list[HandDetection], found: list[HandDetection]) -> int:
+        """Append to ``tracked`` the detections of ``found`` that are not tracked hands, up to
+        ``max_num_hands`` in all; returns how many were appended."""
+        before = len(tracked)
+        for det in found:
             if len(tracked) < self.max_num_hands and _is_new(det, tracked):
                 tracked.append(det)
-                self.n_found_beside += 1
-        self._beside_misses = self._beside_misses + 1 if len(tracked) == before else 0
+        return len(tracked) - before
 
     def _confirmed(self, image_rgb: np.ndarray, found: list[HandDetection], reread: bool = False) -> list[HandDetection]:
         """The detections of ``found`` whose own crop holds a hand for the landmark network
@@ -211,8 +216,8 @@ class HandTracker:
                 "search_detections": "confirmed by the landmark network on their own crop",
                 "search_beside_tracked": f"again with the tracked hands painted out (hull grown by {MASK_GROWTH:g}), "
                                          "what it finds re-read by the landmark network; after "
-                                         f"{BESIDE_PATIENCE} such searches in a row without a find, on every "
-                                         f"{BESIDE_BACKOFF}th search frame until the number of tracked hands changes"}
+                                         f"{BESIDE_PATIENCE} such searches in a row without a find, on one search "
+                                         f"frame in {BESIDE_BACKOFF} until the number of tracked hands changes"}
 
     def close(self) -> None:
         self._search.close()
