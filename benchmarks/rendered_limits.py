@@ -1,0 +1,162 @@
+"""Which evidence limits the rendered protocol's fit (issue 12, diagnosis on the tuning split).
+
+The rendered protocol's hand is the built-in hand itself, so its truth gives every
+ingredient of the evidence exactly. This script takes the tuning renders of
+``rendered_tuning.py`` (its cache: the fitted track's Observations, the rendered joints
+and the occluder mask per recording), keeps the tracks fitted as right hands (the
+rendered side; a wrong side is another matter) and refits them with the ``default``
+preset after replacing one ingredient of MediaPipe's evidence at a time, on the frames it
+detected (the gaps stay where the detector left them):
+
+- ``true 2D``: the keypoints are the rendered joints projected through the track's K;
+- ``true 3D``: the landmarks are the rendered joints about their centroid (metres,
+  camera axes: MediaPipe's world-landmark convention);
+- ``true 2D and 3D``: both, with MediaPipe's keypoint confidences (a third of the
+  renders' keypoints have none: their test-time-augmentation views disagree by 4 px or
+  more), and ``... every keypoint confident``: both with confidence 1 on the detected
+  frames (the fit's floor: the model represents the truth exactly, so what remains is
+  the shape prior, the gaps and the optimisation);
+- ``true shape``: MediaPipe's evidence, the initial shape fixed at the rendered hand's
+  betas (``trajectory_to_motion`` of the recording, as the protocol renders it);
+- ``errors shuffled in time``: the rendered joints plus MediaPipe's own errors (2D and
+  3D together, with the frame's keypoint confidences) taken from another detected frame of
+  the same track, drawn by a seeded permutation: the same error sizes and confidences,
+  without their persistence from frame to frame.
+
+Printed per variant: PA-MPJPE (mm) of the per-frame estimate (IK on the landmarks,
+detected frames) and of the fit (all frames, and the occluder's frames), pooled over the
+right-fitted tracks, and the fit over the per-frame ratio (the protocol's target is 0.8).
+
+    PYTHONPATH=src python benchmarks/rendered_limits.py --cache out/cache/rendered_tuning/<tracker id>
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from handmotion.evaluate.protocols import crop_trajectory
+from handmotion.evaluate.rows import pooled_joint_metrics
+from handmotion.fit import fit, preset
+from handmotion.fit import init as fit_init
+from handmotion.geometry.camera import project_points
+from handmotion.hand import load_hand_model
+from handmotion.motion.datasets.trajectories import leap_training_recordings, load_joint_trajectory, trajectory_to_motion
+from handmotion.prior import load_prior
+from handmotion.rendered import FULL, fitted_joints
+from handmotion.runtime import shared_data_root
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from rendered_tuning import DEFAULT_CACHE, detect_split  # noqa: E402
+
+#: Seed of the permutation that shuffles MediaPipe's errors in time.
+SHUFFLE_SEED = 0
+
+
+def true_keypoints(obs, gt: np.ndarray) -> np.ndarray:
+    """(T, 21, 2) px: the rendered joints (T, 21, 3, camera frame, metres) projected by the track's K."""
+    return project_points(torch.as_tensor(gt), torch.as_tensor(obs.K, dtype=torch.float64)).numpy()
+
+
+def true_landmarks(gt: np.ndarray) -> np.ndarray:
+    """(T, 21, 3) metres: the rendered joints about their per-frame centroid (camera axes)."""
+    return gt - gt.mean(axis=1, keepdims=True)
+
+
+def with_evidence(obs, keypoints: np.ndarray, landmarks: np.ndarray, confidence: np.ndarray | None = None):
+    """``obs`` with these keypoints and landmarks on its detected frames (zeros elsewhere, as stored)."""
+    present = obs.present[:, None, None]
+    return dataclasses.replace(
+        obs, keypoints2d_px=np.where(present, keypoints, obs.keypoints2d_px),
+        landmarks3d=np.where(present, landmarks, obs.landmarks3d),
+        confidence=obs.confidence if confidence is None else confidence)
+
+
+def shuffled_errors(obs, gt: np.ndarray, seed: int) -> object:
+    """The truth plus MediaPipe's 2D and 3D errors (and keypoint confidences) of another
+    detected frame of the track (one seeded permutation of the detected frames)."""
+    kp, lm = true_keypoints(obs, gt), true_landmarks(gt)
+    frames = np.flatnonzero(obs.present)
+    perm = np.random.default_rng(seed).permutation(frames)
+    kp_new, lm_new, conf = kp.copy(), lm.copy(), obs.confidence.copy()
+    kp_new[frames] = kp[frames] + (obs.keypoints2d_px - kp)[perm]
+    lm_new[frames] = lm[frames] + (obs.landmarks3d - lm)[perm]
+    conf[frames] = obs.confidence[perm]
+    return with_evidence(obs, kp_new, lm_new, conf)
+
+
+def fit_fixed_shape(obs, betas: torch.Tensor, prior, model):
+    """The default fit with the initial IK's shape fixed at ``betas`` (10,)."""
+    original = fit_init._from_landmarks
+
+    def from_landmarks(ev, model_, shape_sd_m, sweeps):
+        motion = fit_init.ik_from_landmarks(ev.landmarks3d, ev.keypoints2d_px, ev.K, ev.confidence, model_, ev.present,
+                                            fps=ev.fps, config=fit_init.landmark_ik_config(shape_sd_m, sweeps),
+                                            betas=betas.to(ev.landmarks3d))
+        return {k: getattr(motion, k).detach() for k in ("global_orient", "hand_pose", "transl", "betas")}, motion.valid
+
+    fit_init._from_landmarks = from_landmarks
+    try:
+        return fit(obs, prior=prior, config=preset("default"), model=model)
+    finally:
+        fit_init._from_landmarks = original
+
+
+VARIANTS = ("MediaPipe (shipped)", "true 2D", "true 3D", "true 2D and 3D", "true 2D and 3D, every keypoint confident",
+            "true shape", "errors shuffled in time")
+
+
+def run_variant(name: str, rec: dict, truth_betas: torch.Tensor, prior, model):
+    obs, gt = rec["obs"], rec["gt"].numpy()
+    if name == "true shape":
+        return fit_fixed_shape(obs, truth_betas, prior, model)
+    if name == "errors shuffled in time":
+        obs = shuffled_errors(obs, gt, SHUFFLE_SEED)
+    elif name != "MediaPipe (shipped)":
+        kp = true_keypoints(obs, gt) if "2D" in name else obs.keypoints2d_px
+        lm = true_landmarks(gt) if "3D" in name else obs.landmarks3d
+        confident = "every keypoint confident" in name
+        obs = with_evidence(obs, kp, lm, np.where(obs.present[:, None], 1.0, 0.0) if confident else None)
+    return fit(obs, prior=prior, config=preset("default"), model=model)
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--cache", type=Path, default=DEFAULT_CACHE)
+    args = ap.parse_args()
+    folder = shared_data_root() / "real_motion" / "leap"
+    model = load_hand_model("openhand", side="right")
+    prior = load_prior("default")
+    recs = [r for r in detect_split(folder, leap_training_recordings(folder), args.cache, model) if r["obs"].side == "right"]
+    betas = {r["name"]: trajectory_to_motion(crop_trajectory(load_joint_trajectory(folder / f"{r['name']}.npz"),
+                                                             FULL.max_seconds), model).betas.detach().double()
+             for r in recs}
+    print(f"\ntuning split, the {len(recs)} tracks fitted as right hands; PA-MPJPE (mm) against the rendered joints\n")
+    print("| evidence | per-frame (detected frames) | fit, all frames | fit, occluded frames | fit / per-frame | s |\n"
+          "| --- | ---: | ---: | ---: | ---: | ---: |")
+    for name in VARIANTS:
+        t0 = time.perf_counter()
+        fits, inits, gts, detected, occluded = [], [], [], [], []
+        for r in recs:
+            res = run_variant(name, r, betas[r["name"]], prior, model)
+            joints = fitted_joints(res, model)
+            fits.append(joints["fit"])
+            inits.append(joints["init"])
+            gts.append(r["gt"])
+            detected.append(res.init.present.clone())
+            occluded.append(r["occluded"])
+        per_frame = pooled_joint_metrics(inits, gts, detected)["PA-MPJPE"]
+        fitted = pooled_joint_metrics(fits, gts, [torch.ones_like(m) for m in detected])["PA-MPJPE"]
+        fitted_occ = pooled_joint_metrics(fits, gts, occluded)["PA-MPJPE"]
+        print(f"| {name} | {per_frame:.2f} | {fitted:.2f} | {fitted_occ:.2f} | {fitted / per_frame:.2f} | "
+              f"{time.perf_counter() - t0:.0f} |", flush=True)
+
+
+if __name__ == "__main__":
+    main()
