@@ -11,9 +11,9 @@ detected (the gaps stay where the detector left them):
 - ``true 2D``: the keypoints are the rendered joints projected through the track's K;
 - ``true 3D``: the landmarks are the rendered joints about their centroid (metres,
   camera axes: MediaPipe's world-landmark convention);
-- ``true 2D and 3D``: both, with MediaPipe's keypoint confidences (a third of the
-  renders' keypoints have none: their test-time-augmentation views disagree by 4 px or
-  more), and ``... every keypoint confident``: both with confidence 1 on the detected
+- ``true 2D and 3D``: both, with MediaPipe's keypoint confidences (zero where the
+  test-time-augmentation views disagree by 4 px or more; the script prints how often),
+  and ``... every keypoint confident``: both with confidence 1 on the detected
   frames (the fit's floor: the model represents the truth exactly, so what remains is
   the shape prior, the gaps and the optimisation);
 - ``true shape``: MediaPipe's evidence, the initial shape fixed at the rendered hand's
@@ -137,7 +137,9 @@ def main() -> None:
     betas = {r["name"]: trajectory_to_motion(crop_trajectory(load_joint_trajectory(folder / f"{r['name']}.npz"),
                                                              FULL.max_seconds), model).betas.detach().double()
              for r in recs}
-    print(f"\ntuning split, the {len(recs)} tracks fitted as right hands; PA-MPJPE (mm) against the rendered joints\n")
+    conf = np.concatenate([r["obs"].confidence[r["obs"].present].ravel() for r in recs])
+    print(f"\ntuning split, the {len(recs)} tracks fitted as right hands; keypoints of the detected frames with "
+          f"confidence 0: {np.mean(conf == 0):.0%}; PA-MPJPE (mm) against the rendered joints\n")
     print("| evidence | per-frame (detected frames) | fit, all frames | fit, occluded frames | fit / per-frame | s |\n"
           "| --- | ---: | ---: | ---: | ---: | ---: |")
     for name in VARIANTS:
