@@ -122,7 +122,7 @@ def run_variant(name: str, rec: dict, truth_betas: torch.Tensor, prior, model):
         kp = true_keypoints(obs, gt) if "2D" in name else obs.keypoints2d_px
         lm = true_landmarks(gt) if "3D" in name else obs.landmarks3d
         confident = "every keypoint confident" in name
-        obs = with_evidence(obs, kp, lm, np.where(obs.present[:, None], 1.0, 0.0) if confident else None)
+        obs = with_evidence(obs, kp, lm, np.repeat(obs.present[:, None].astype(np.float64), 21, axis=1) if confident else None)
     return fit(obs, prior=prior, config=preset("default"), model=model)
 
 
