@@ -24,8 +24,9 @@ detected (the gaps stay where the detector left them):
   without their persistence from frame to frame.
 
 Printed per variant: PA-MPJPE (mm) of the per-frame estimate (IK on the landmarks,
-detected frames) and of the fit (all frames, and the occluder's frames), pooled over the
-right-fitted tracks, and the fit over the per-frame ratio (the protocol's target is 0.8).
+detected frames) and of the fit (the same detected frames, all frames, and the occluder's
+frames), pooled over the right-fitted tracks, and the ratio of the fit over all frames to
+the per-frame estimate (the protocol's target is 0.8).
 
     PYTHONPATH=src python benchmarks/rendered_limits.py --cache out/cache/rendered_tuning/<tracker id>
 """
@@ -49,11 +50,11 @@ from handmotion.geometry.camera import project_points
 from handmotion.hand import load_hand_model
 from handmotion.motion.datasets.trajectories import leap_training_recordings, load_joint_trajectory, trajectory_to_motion
 from handmotion.prior import load_prior
-from handmotion.rendered import FULL, fitted_joints
+from handmotion.rendered import FULL
 from handmotion.runtime import shared_data_root
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from rendered_tuning import DEFAULT_CACHE, detect_split  # noqa: E402
+from rendered_tuning import DEFAULT_CACHE, collect, detect_split  # noqa: E402
 
 #: Seed of the permutation that shuffles MediaPipe's errors in time.
 SHUFFLE_SEED = 0
@@ -140,23 +141,17 @@ def main() -> None:
     conf = np.concatenate([r["obs"].confidence[r["obs"].present].ravel() for r in recs])
     print(f"\ntuning split, the {len(recs)} tracks fitted as right hands; keypoints of the detected frames with "
           f"confidence 0: {np.mean(conf == 0):.0%}; PA-MPJPE (mm) against the rendered joints\n")
-    print("| evidence | per-frame (detected frames) | fit, all frames | fit, occluded frames | fit / per-frame | s |\n"
-          "| --- | ---: | ---: | ---: | ---: | ---: |")
+    print("| evidence | per-frame (detected frames) | fit, detected frames | fit, all frames | fit, occluded frames | "
+          "fit (all) / per-frame | s |\n| --- | ---: | ---: | ---: | ---: | ---: | ---: |")
     for name in VARIANTS:
         t0 = time.perf_counter()
-        fits, inits, gts, detected, occluded = [], [], [], [], []
-        for r in recs:
-            res = run_variant(name, r, betas[r["name"]], prior, model)
-            joints = fitted_joints(res, model)
-            fits.append(joints["fit"])
-            inits.append(joints["init"])
-            gts.append(r["gt"])
-            detected.append(res.init.present.clone())
-            occluded.append(r["occluded"])
+        results = (run_variant(name, r, betas[r["name"]], prior, model) for r in recs)
+        fits, inits, gts, detected, occluded, _ = collect(recs, results, model)
         per_frame = pooled_joint_metrics(inits, gts, detected)["PA-MPJPE"]
         fitted = pooled_joint_metrics(fits, gts, [torch.ones_like(m) for m in detected])["PA-MPJPE"]
         fitted_occ = pooled_joint_metrics(fits, gts, occluded)["PA-MPJPE"]
-        print(f"| {name} | {per_frame:.2f} | {fitted:.2f} | {fitted_occ:.2f} | {fitted / per_frame:.2f} | "
+        fitted_det = pooled_joint_metrics(fits, gts, detected)["PA-MPJPE"]
+        print(f"| {name} | {per_frame:.2f} | {fitted_det:.2f} | {fitted:.2f} | {fitted_occ:.2f} | {fitted / per_frame:.2f} | "
               f"{time.perf_counter() - t0:.0f} |", flush=True)
 
 

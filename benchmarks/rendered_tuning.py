@@ -88,10 +88,12 @@ def detect_split(folder: Path, names: list[str], cache: Path, model) -> list[dic
     return out
 
 
-def score(recs: list[dict], config, model, prior) -> dict[str, float]:
+def collect(recs: list[dict], results, model) -> tuple[list, ...]:
+    """Per recording of ``recs`` and its FitResult in ``results``: the fitted and the
+    per-frame joints (T, 21, 3), the truth, the detected and the occluded frames (T,)
+    and whether the track was fitted as a right hand."""
     preds, inits, gts, detected, occluded, right = [], [], [], [], [], []
-    for r in recs:
-        res = fit(r["obs"], prior=prior, config=config, model=model)
+    for r, res in zip(recs, results):
         joints = fitted_joints(res, model)
         preds.append(joints["fit"])
         inits.append(joints["init"])
@@ -99,6 +101,12 @@ def score(recs: list[dict], config, model, prior) -> dict[str, float]:
         detected.append(res.init.present.clone())
         occluded.append(r["occluded"])
         right.append(res.motion.side == "right")
+    return preds, inits, gts, detected, occluded, right
+
+
+def score(recs: list[dict], config, model, prior) -> dict[str, float]:
+    results = (fit(r["obs"], prior=prior, config=config, model=model) for r in recs)
+    preds, inits, gts, detected, occluded, right = collect(recs, results, model)
 
     def pooled(pred, masks, keep) -> dict[str, float]:  # evaluate_motion's metrics over the kept tracks
         idx = [i for i in range(len(recs)) if keep[i]]
