@@ -18,6 +18,9 @@ detected (the gaps stay where the detector left them):
   the shape prior, the gaps and the optimisation);
 - ``true shape``: MediaPipe's evidence, the initial shape fixed at the rendered hand's
   betas (``trajectory_to_motion`` of the recording, as the protocol renders it);
+- ``on every frame``: exact evidence on the frames MediaPipe missed too (no gaps); with
+  ``pose residual 1 / 0.3``, stage 2's pose residual held ten times more lightly
+  (``LIGHT_RESIDUAL``; the preset's 10 / 3 were chosen on noisy evidence);
 - ``errors shuffled in time``: the rendered joints plus MediaPipe's own errors (2D and
   3D together, with the frame's keypoint confidences) taken from another detected frame of
   the same track, drawn by a seeded permutation: the same error sizes and confidences,
@@ -54,6 +57,7 @@ from handmotion.rendered import FULL
 from handmotion.runtime import shared_data_root
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
+from fit_variants import pick, replace_stage  # noqa: E402
 from rendered_tuning import DEFAULT_CACHE, collect, detect_split  # noqa: E402
 
 #: Seed of the permutation that shuffles MediaPipe's errors in time.
@@ -110,7 +114,10 @@ def fit_fixed_shape(obs, betas: torch.Tensor, prior, model):
 
 
 VARIANTS = ("MediaPipe (shipped)", "true 2D", "true 3D", "true 2D and 3D", "true 2D and 3D, every keypoint confident",
-            "true shape", "errors shuffled in time")
+            "true shape", "errors shuffled in time", "true 2D and 3D on every frame, every keypoint confident",
+            "true 2D and 3D on every frame, every keypoint confident, pose residual 1 / 0.3")
+#: The lighter pose residual of the last variant (stage 2's ``residual`` and ``residual_smooth``; default 10 / 3).
+LIGHT_RESIDUAL = {"residual": 1.0, "residual_smooth": 0.3}
 
 
 def run_variant(name: str, rec: dict, truth_betas: torch.Tensor, prior, model):
@@ -120,16 +127,20 @@ def run_variant(name: str, rec: dict, truth_betas: torch.Tensor, prior, model):
     if name == "errors shuffled in time":
         obs = shuffled_errors(obs, gt, SHUFFLE_SEED)
     elif name != "MediaPipe (shipped)":
+        if "on every frame" in name:
+            obs = dataclasses.replace(obs, present=np.ones_like(obs.present))
         kp = true_keypoints(obs, gt) if "2D" in name else obs.keypoints2d_px
         lm = true_landmarks(gt) if "3D" in name else obs.landmarks3d
         confident = "every keypoint confident" in name
         obs = with_evidence(obs, kp, lm, np.repeat(obs.present[:, None].astype(np.float64), 21, axis=1) if confident else None)
-    return fit(obs, prior=prior, config=preset("default"), model=model)
+    config = replace_stage(preset("default"), "stage2", **LIGHT_RESIDUAL) if "pose residual" in name else preset("default")
+    return fit(obs, prior=prior, config=config, model=model)
 
 
 def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--cache", type=Path, default=DEFAULT_CACHE)
+    ap.add_argument("--variants", nargs="*", default=None, help="run only the variants whose name contains one of these")
     args = ap.parse_args()
     folder = shared_data_root() / "real_motion" / "leap"
     model = load_hand_model("openhand", side="right")
@@ -143,7 +154,7 @@ def main() -> None:
           f"confidence 0: {np.mean(conf == 0):.0%}; PA-MPJPE (mm) against the rendered joints\n")
     print("| evidence | per-frame (detected frames) | fit, detected frames | fit, all frames | fit, occluded frames | "
           "fit (all) / per-frame | s |\n| --- | ---: | ---: | ---: | ---: | ---: | ---: |")
-    for name in VARIANTS:
+    for name in pick(dict.fromkeys(VARIANTS), args.variants):
         t0 = time.perf_counter()
         results = (run_variant(name, r, betas[r["name"]], prior, model) for r in recs)
         fits, inits, gts, detected, occluded, _ = collect(recs, results, model)
