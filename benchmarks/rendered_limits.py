@@ -36,7 +36,6 @@ the per-frame estimate (the protocol's target is 0.8).
 
 from __future__ import annotations
 
-import argparse
 import dataclasses
 import sys
 import time
@@ -50,15 +49,12 @@ from handmotion.evaluate.rows import pooled_joint_metrics
 from handmotion.fit import fit, preset
 from handmotion.fit import init as fit_init
 from handmotion.geometry.camera import project_points
-from handmotion.hand import load_hand_model
-from handmotion.motion.datasets.trajectories import leap_training_recordings, load_joint_trajectory, trajectory_to_motion
-from handmotion.prior import load_prior
+from handmotion.motion.datasets.trajectories import load_joint_trajectory, trajectory_to_motion
 from handmotion.rendered import FULL
-from handmotion.runtime import shared_data_root
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from fit_variants import pick, replace_stage  # noqa: E402
-from rendered_tuning import DEFAULT_CACHE, collect, detect_split  # noqa: E402
+from rendered_tuning import collect, load_split  # noqa: E402
 
 #: Seed of the permutation that shuffles MediaPipe's errors in time.
 SHUFFLE_SEED = 0
@@ -138,14 +134,8 @@ def run_variant(name: str, rec: dict, truth_betas: torch.Tensor, prior, model):
 
 
 def main() -> None:
-    ap = argparse.ArgumentParser()
-    ap.add_argument("--cache", type=Path, default=DEFAULT_CACHE)
-    ap.add_argument("--variants", nargs="*", default=None, help="run only the variants whose name contains one of these")
-    args = ap.parse_args()
-    folder = shared_data_root() / "real_motion" / "leap"
-    model = load_hand_model("openhand", side="right")
-    prior = load_prior("default")
-    recs = [r for r in detect_split(folder, leap_training_recordings(folder), args.cache, model) if r["obs"].side == "right"]
+    args, folder, model, prior, recs = load_split()
+    recs = [r for r in recs if r["obs"].side == "right"]
     betas = {r["name"]: trajectory_to_motion(crop_trajectory(load_joint_trajectory(folder / f"{r['name']}.npz"),
                                                              FULL.max_seconds), model).betas.detach().double()
              for r in recs}

@@ -129,16 +129,21 @@ def score(recs: list[dict], config, model, prior) -> dict[str, float]:
             "flexion fit": flexion_summary(preds, detected), "flexion per-frame": flexion_summary(inits, detected)}
 
 
-def main() -> None:
+def load_split() -> tuple[argparse.Namespace, Path, object, object, list[dict]]:
+    """The command line (``--cache``, ``--variants``), the Leap folder, the right-hand
+    model, the shipped prior and the tuning split's cached detections (``detect_split``)."""
     ap = argparse.ArgumentParser()
     ap.add_argument("--cache", type=Path, default=DEFAULT_CACHE)
     ap.add_argument("--variants", nargs="*", default=None, help="run only the variants whose name contains one of these")
     args = ap.parse_args()
     folder = shared_data_root() / "real_motion" / "leap"
-    names = leap_training_recordings(folder)
     model = load_hand_model("openhand", side="right")
-    prior = load_prior("default")
-    recs = detect_split(folder, names, args.cache, model)
+    recs = detect_split(folder, leap_training_recordings(folder), args.cache, model)
+    return args, folder, model, load_prior("default"), recs
+
+
+def main() -> None:
+    args, folder, model, prior, recs = load_split()
     n_right = sum(r["obs"].side == "right" for r in recs)
     print(f"\ntuning split: {len(recs)} recordings, {n_right} fitted as right hands (the rendered side)\n")
     print("| variant | fit, right tracks | occluded, right | occluded, right: RA-MPJPE | per-frame, right | fit, all tracks | "
