@@ -62,7 +62,7 @@ SHUFFLE_SEED = 0
 
 def true_keypoints(obs, gt: np.ndarray) -> np.ndarray:
     """(T, 21, 2) px: the rendered joints (T, 21, 3, camera frame, metres) projected by the track's K."""
-    return project_points(torch.as_tensor(gt), torch.as_tensor(obs.K, dtype=torch.float64)).numpy()
+    return project_points(torch.tensor(gt, dtype=torch.float64), torch.tensor(obs.K, dtype=torch.float64)).numpy()
 
 
 def true_landmarks(gt: np.ndarray) -> np.ndarray:
