@@ -88,12 +88,19 @@ QUICK = RenderedSettings(recordings=("pinch__right_31",), max_seconds=2.0, fast=
 FULL = RenderedSettings()
 
 
+def recording_motion(name: str, folder: Path, model, max_seconds: float = FULL.max_seconds):
+    """The built-in hand's motion of Leap recording ``name`` in ``folder`` as this protocol
+    renders it, before it is placed in front of the camera: the first ``max_seconds``
+    seconds of the recorded joints fitted by ``model`` (IK, ``trajectory_to_motion``;
+    betas (10,) fitted to the recording's hand)."""
+    return trajectory_to_motion(crop_trajectory(load_joint_trajectory(folder / f"{name}.npz"), max_seconds), model)
+
+
 def _render(name: str, folder: Path, model, seed: int, settings: RenderedSettings, video: Path):
     """Render recording ``name``; returns (ground-truth joints (T, 21, 3) camera frame,
     occluded (T,) bool, K (3, 3))."""
-    traj = crop_trajectory(load_joint_trajectory(folder / f"{name}.npz"), settings.max_seconds)
-    truth = place_in_camera(trajectory_to_motion(traj, model), model, np.random.default_rng(seed),
-                            SimConfig(image_size=IMAGE_SIZE, distance_m=(0.35, 0.45)))
+    truth = place_in_camera(recording_motion(name, folder, model, settings.max_seconds), model,
+                            np.random.default_rng(seed), SimConfig(image_size=IMAGE_SIZE, distance_m=(0.35, 0.45)))
     K = np.asarray(truth.meta["K"])
     with torch.no_grad():
         vertices = truth.vertices(model).numpy()
