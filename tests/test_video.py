@@ -211,6 +211,27 @@ def test_writer_round_trip_and_odd_size(tmp_path: Path) -> None:
     assert np.abs(frames[2].image_rgb.astype(int)[20:47, 20:63] - colour_frame(2, 63, 47)[20:, 20:]).mean() < 2
 
 
+@pytest.mark.parametrize("frames", [1, 4 * Mp4Writer.QUEUE_FRAMES])  # raised by close; by a later write
+def test_writer_raises_the_encoding_threads_error_and_leaves_nothing(tmp_path: Path, monkeypatch, frames) -> None:
+    path = tmp_path / "out.mp4"
+    path.write_bytes(b"previous")
+    calls = []
+
+    def failing_encode(self, image_rgb):
+        calls.append(image_rgb.shape)
+        raise RuntimeError("encoder failed")
+
+    monkeypatch.setattr(Mp4Writer, "_encode", failing_encode)
+    with pytest.raises(RuntimeError, match="encoder failed"):
+        with Mp4Writer(path, fps=10) as writer:
+            for i in range(frames):  # never blocks on a full queue after the error
+                writer.write(colour_frame(i))
+    assert calls == [(H, W, 3)]  # the first frame only: nothing is encoded after the error
+    assert not writer._thread.is_alive()
+    assert path.read_bytes() == b"previous"
+    assert [p.name for p in tmp_path.iterdir()] == ["out.mp4"]
+
+
 def test_writer_is_atomic(tmp_path: Path) -> None:
     path = tmp_path / "out.mp4"
     path.write_bytes(b"previous")

@@ -16,6 +16,8 @@ import dataclasses
 import logging
 import math
 import os
+import queue
+import threading
 from fractions import Fraction
 from pathlib import Path
 from typing import Iterator, NamedTuple
@@ -225,7 +227,15 @@ class Mp4Writer:
 
     Use as ``with Mp4Writer(path, fps) as writer: writer.write(image_rgb)``; ``crf`` and
     ``preset`` are libx264's quality and speed settings.
+
+    Frames are converted and encoded by a background thread (OpenCV's conversion and the
+    encoder release the GIL, so the caller's drawing of the next frame overlaps them;
+    docs/speed.md, "Overlay"), at most ``QUEUE_FRAMES`` waiting. An error of that thread
+    is raised by the next ``write`` or by ``close``.
     """
+
+    #: Frames ``write`` may hand to the encoding thread before it waits for it.
+    QUEUE_FRAMES = 4
 
     def __init__(self, path: str | os.PathLike, fps: float, crf: int = 23, preset: str = "veryfast") -> None:
         if not math.isfinite(fps) or fps <= 0:
@@ -238,7 +248,12 @@ class Mp4Writer:
         self._stream.pix_fmt = "yuv420p"
         self._stream.options = {"crf": str(crf), "preset": preset}
         self._size: tuple[int, int] | None = None
+        #: Frames accepted by ``write`` (all of them encoded once ``close`` returns).
         self.frames_written = 0
+        self._queue: queue.Queue = queue.Queue(maxsize=self.QUEUE_FRAMES)
+        self._error: BaseException | None = None
+        self._thread = threading.Thread(target=self._encode_queued, name="mp4-encoder", daemon=True)
+        self._thread.start()
 
     def write(self, image_rgb: np.ndarray) -> None:
         """Append one (H, W, 3) uint8 RGB frame; every frame must have the first frame's size."""
@@ -250,19 +265,44 @@ class Mp4Writer:
             self._stream.width, self._stream.height = w + w % 2, h + h % 2
         elif self._size != (w, h):
             raise ValueError(f"frame size {w}x{h} differs from the first frame's {self._size[0]}x{self._size[1]}")
+        if self._error is not None:
+            raise self._error
         if w % 2 or h % 2:
             image_rgb = np.pad(image_rgb, ((0, h % 2), (0, w % 2), (0, 0)))
-        # RGB -> I420 by OpenCV (BT.601 limited range, as libswscale's default, at about a
-        # third of its cost on a 720p frame); the encoder then takes the planes as they are
-        yuv = cv2.cvtColor(np.ascontiguousarray(image_rgb), cv2.COLOR_RGB2YUV_I420)
-        frame = av.VideoFrame.from_ndarray(yuv, format="yuv420p")
-        for packet in self._stream.encode(frame):
-            self._container.mux(packet)
+        self._queue.put(np.array(image_rgb, copy=True, order="C"))  # the caller may reuse its array
         self.frames_written += 1
 
+    def _encode(self, image_rgb: np.ndarray) -> None:
+        """Convert one padded frame and hand it to the encoder (encoding thread)."""
+        # RGB -> I420 by OpenCV (BT.601 limited range, as libswscale's default, at about a
+        # third of its cost on a 720p frame); the encoder then takes the planes as they are
+        yuv = cv2.cvtColor(image_rgb, cv2.COLOR_RGB2YUV_I420)
+        for packet in self._stream.encode(av.VideoFrame.from_ndarray(yuv, format="yuv420p")):
+            self._container.mux(packet)
+
+    def _encode_queued(self) -> None:
+        """The encoding thread: encode queued frames until ``None``; after an error, keep
+        taking frames (so ``write`` never waits on a full queue) without encoding them."""
+        while (image := self._queue.get()) is not None:
+            if self._error is None:
+                try:
+                    self._encode(image)
+                except BaseException as exc:  # raised in the caller's thread by write/close
+                    self._error = exc
+
+    def _join(self) -> None:
+        """Let the encoding thread finish the queued frames and stop."""
+        if self._thread.is_alive():
+            self._queue.put(None)
+            self._thread.join()
+
     def close(self) -> None:
-        """Flush, close and rename onto the target path. Raises ValueError if no frame was written."""
+        """Flush, close and rename onto the target path. Raises ValueError if no frame was
+        written, and the encoding thread's error if it had one."""
         try:
+            self._join()
+            if self._error is not None:
+                raise self._error
             if self.frames_written == 0:
                 raise ValueError(f"no frames were written to {self.path}")
             for packet in self._stream.encode():
@@ -275,6 +315,8 @@ class Mp4Writer:
 
     def abort(self, exc: BaseException | None = None) -> None:
         """Discard the temporary file; the target path is left as it was."""
+        self._error = self._error or RuntimeError("aborted")  # the thread drops what is still queued
+        self._join()
         with contextlib.suppress(av.error.FFmpegError):
             self._container.close()
         err = exc if exc is not None else RuntimeError(f"writing {self.path} aborted")
