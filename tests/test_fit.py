@@ -64,8 +64,9 @@ def test_initialisation_from_keypoints_alone(sim, model):
                                init_present=None)
     init = initialize(bare, model)
     assert init.source == "keypoints2d"
-    z_true = sim.motion_cam.transl[obs.present, 2].numpy()
-    rel_err = np.abs(init.motion.transl[obs.present, 2].numpy() - z_true) / z_true
+    present = torch.from_numpy(obs.present.copy())  # Observations' arrays are read-only
+    z_true = sim.motion_cam.transl[present, 2].numpy()
+    rel_err = np.abs(init.motion.transl[present, 2].numpy() - z_true) / z_true
     # A coarse fallback (a flat palm is a weak PnP target under 2 px noise): depth
     # within about a third; stage 1 then fits the 2D evidence from there.
     assert np.median(rel_err) < 0.35
@@ -137,7 +138,7 @@ def test_mirrored_observations_project_consistently(sim, model):
 
 def test_per_frame_method_marks_missing_frames_invalid(sim, model):
     res = fit(sim.observations, config=quick("per-frame"), model=model)
-    assert torch.equal(res.motion.valid, torch.from_numpy(sim.observations.present))
+    assert torch.equal(res.motion.valid, torch.from_numpy(sim.observations.present.copy()))
     assert res.stages == []
 
 
@@ -362,7 +363,7 @@ def test_gap_pose_slerp_returns_slerp_between_the_fitted_poses(sim, model):
     from handmotion.geometry.interpolate import fill_gaps_axis_angle
 
     obs = sim.observations.replace(landmarks3d=sim.joints_cam.numpy().copy())
-    has = torch.as_tensor(obs.confidence).sum(-1) > 0
+    has = torch.from_numpy(obs.confidence.copy()).sum(-1) > 0
     fitted, slerped = (fit(obs, config=dataclasses.replace(quick("hmp", (5, 10)), gap_pose=g), model=model).motion.hand_pose
                        for g in ("fitted", "slerp"))
     assert torch.allclose(slerped[has], fitted[has])
