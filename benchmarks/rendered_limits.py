@@ -108,10 +108,9 @@ def with_evidence(obs: Observations, keypoints: np.ndarray, landmarks: np.ndarra
     """``obs`` with ``keypoints`` (T, 21, 2) px and ``landmarks`` (T, 21, 3) m on its detected
     frames (zeros elsewhere, as stored) and, if given, ``confidence`` (T, 21)."""
     present = obs.present[:, None, None]
-    return dataclasses.replace(
-        obs, keypoints2d_px=np.where(present, keypoints, obs.keypoints2d_px),
-        landmarks3d=np.where(present, landmarks, obs.landmarks3d),
-        confidence=obs.confidence if confidence is None else confidence)
+    return obs.replace(keypoints2d_px=np.where(present, keypoints, obs.keypoints2d_px),
+                       landmarks3d=np.where(present, landmarks, obs.landmarks3d),
+                       confidence=obs.confidence if confidence is None else confidence)
 
 
 def shuffled_errors(obs: Observations, gt: np.ndarray, seed: int) -> Observations:
@@ -133,7 +132,7 @@ def evidence(variant: Variant, obs: Observations, gt: np.ndarray) -> Observation
     if variant.shuffled:
         return shuffled_errors(obs, gt, SHUFFLE_SEED)
     if variant.every_frame:
-        obs = dataclasses.replace(obs, present=np.ones_like(obs.present))
+        obs = obs.replace(present=np.ones_like(obs.present))
     kp = true_keypoints(obs, gt) if variant.true_2d else obs.keypoints2d_px
     lm = true_landmarks(gt) if variant.true_3d else obs.landmarks3d
     confidence = np.broadcast_to(obs.present[:, None], obs.confidence.shape).astype(np.float64) if variant.confident else None

@@ -251,7 +251,8 @@ class Mp4Writer:
         #: Frames accepted by ``write`` (all of them encoded once ``close`` returns).
         self.frames_written = 0
         self._queue: queue.Queue = queue.Queue(maxsize=self.QUEUE_FRAMES)
-        self._error: BaseException | None = None
+        self._error: BaseException | None = None  # the encoding thread's, raised in the caller's
+        self._discard = False  # set by abort: the encoding thread drops what is still queued
         self._thread = threading.Thread(target=self._encode_queued, name="mp4-encoder", daemon=True)
         self._thread.start()
 
@@ -267,9 +268,9 @@ class Mp4Writer:
             raise ValueError(f"frame size {w}x{h} differs from the first frame's {self._size[0]}x{self._size[1]}")
         if self._error is not None:
             raise self._error
-        if w % 2 or h % 2:
-            image_rgb = np.pad(image_rgb, ((0, h % 2), (0, w % 2), (0, 0)))
-        self._queue.put(np.array(image_rgb, copy=True, order="C"))  # the caller may reuse its array
+        # a copy either way: the caller may reuse its array while the frame waits
+        padded = np.pad(image_rgb, ((0, h % 2), (0, w % 2), (0, 0))) if w % 2 or h % 2 else image_rgb.copy()
+        self._queue.put(padded)
         self.frames_written += 1
 
     def _encode(self, image_rgb: np.ndarray) -> None:
@@ -281,10 +282,11 @@ class Mp4Writer:
             self._container.mux(packet)
 
     def _encode_queued(self) -> None:
-        """The encoding thread: encode queued frames until ``None``; after an error, keep
-        taking frames (so ``write`` never waits on a full queue) without encoding them."""
+        """The encoding thread: encode queued frames until ``None``; after an error or an
+        ``abort``, keep taking frames (so ``write`` never waits on a full queue) without
+        encoding them."""
         while (image := self._queue.get()) is not None:
-            if self._error is None:
+            if self._error is None and not self._discard:
                 try:
                     self._encode(image)
                 except BaseException as exc:  # raised in the caller's thread by write/close
@@ -315,7 +317,7 @@ class Mp4Writer:
 
     def abort(self, exc: BaseException | None = None) -> None:
         """Discard the temporary file; the target path is left as it was."""
-        self._error = self._error or RuntimeError("aborted")  # the thread drops what is still queued
+        self._discard = True
         self._join()
         with contextlib.suppress(av.error.FFmpegError):
             self._container.close()
