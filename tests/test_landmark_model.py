@@ -257,6 +257,104 @@ def test_the_search_beside_a_tracked_hand_backs_off_while_it_finds_nothing(monke
     assert len(again(image)) == 1 and again.n_beside_searches == before + 1
 
 
+class MovingHand:
+    """One hand moving 10 px per frame to the right, in view from frame ``enters``; the
+    frame index is written in pixel (0, 0) of each frame's image. ``landmarks`` stands in
+    for the landmark network (it reads the hand where the crop's centre lies within 60
+    px of it, presence 0.1 elsewhere), ``search`` for the palm detector (it finds the hand
+    from frame ``found_from`` on, and on the frames listed in ``also_found``)."""
+
+    def __init__(self, enters: int, found_from: int, also_found: tuple[int, ...] = ()):
+        self.enters, self.found_from, self.also_found = enters, found_from, also_found
+        self.settings, self.reads = {}, 0
+
+    def hand(self, frame: int) -> np.ndarray:
+        return upright_hand((200.0 + 10.0 * frame, 200.0))
+
+    def image(self, frame: int) -> np.ndarray:
+        image = np.zeros((480, 800, 3), np.uint8)
+        image[0, 0, 0] = frame
+        return image
+
+    def landmarks(self, image, rois):
+        self.reads += 1
+        frame = int(image[0, 0, 0])
+        kp = self.hand(frame)
+        near = [frame >= self.enters and np.linalg.norm(kp.mean(0) - roi.center_px) < 60.0 for roi in rois]
+        n = len(rois)
+        return LandmarkResult(np.repeat(kp[None], n, 0), np.where(near, 0.9, 0.1), np.full(n, 0.9), np.zeros((n, 21, 3)))
+
+    def __call__(self, image):  # the palm detector
+        frame = int(image[0, 0, 0])
+        found = frame >= self.found_from or frame in self.also_found
+        return [HandDetection(self.hand(frame) + 3.0, "right", 0.9)] if found else []
+
+    def close(self):
+        pass
+
+
+def test_a_hand_found_late_is_followed_back_to_where_it_came_into_view(monkeypatch) -> None:
+    scene = MovingHand(enters=3, found_from=7)
+    monkeypatch.setattr(hand_tracker, "MediaPipeHandDetector", lambda **kw: scene)
+    monkeypatch.setattr(hand_tracker, "LandmarkModel", lambda complexity: scene.landmarks)
+    tracker = hand_tracker.HandTracker(max_num_hands=1, search_interval=1)
+    for frame in range(7):
+        assert tracker(scene.image(frame)) == [] and tracker.recovered == []
+    hands = tracker(scene.image(7))
+    assert len(hands) == 1
+    # frames 6, 5, 4, 3 read by the landmark network on the crop the later frame gives; frame 2 has no hand
+    assert [back for back, _ in tracker.recovered] == [1, 2, 3, 4] and tracker.n_recovered == 4
+    for back, det in tracker.recovered:
+        np.testing.assert_allclose(det.keypoints2d_px, scene.hand(7 - back))
+    assert tracker(scene.image(8)) and tracker.recovered == [] and tracker.n_recovered == 4  # tracked: nothing new
+
+    # the walk back stops at a frame that already shows the hand (room for two hands, so it is the read
+    # that stops it): found at frame 2, lost on 3-5 (the network misses it there), found again at 6, and
+    # then read on 5, 4, 3 on the way back: recovered there and not on 2
+    scene = MovingHand(enters=0, found_from=6, also_found=(2,))
+    monkeypatch.setattr(hand_tracker, "MediaPipeHandDetector", lambda **kw: scene)
+    monkeypatch.setattr(hand_tracker, "LandmarkModel", lambda complexity: scene.landmarks)
+    tracker = hand_tracker.HandTracker(max_num_hands=2, search_interval=1)
+    counts = []
+    for frame in range(7):
+        if frame == 3:
+            scene.enters = 7  # the tracker loses the hand on frame 3 ...
+        if frame == 6:
+            scene.enters = 0  # ... and the later crops read it again
+        counts.append(len(tracker(scene.image(frame))))
+    assert counts == [0, 0, 1, 0, 0, 0, 1]
+    assert [back for back, _ in tracker.recovered] == [1, 2, 3]
+
+    # never further back than BACKTRACK_FRAMES, whose images the tracker holds
+    scene = MovingHand(enters=0, found_from=20)
+    monkeypatch.setattr(hand_tracker, "MediaPipeHandDetector", lambda **kw: scene)
+    monkeypatch.setattr(hand_tracker, "LandmarkModel", lambda complexity: scene.landmarks)
+    tracker = hand_tracker.HandTracker(max_num_hands=1, search_interval=1)
+    for frame in range(21):
+        tracker(scene.image(frame))
+    assert tracker.n_recovered == hand_tracker.BACKTRACK_FRAMES == 15
+
+
+def test_detection_adds_the_recovered_hands_to_their_frames(monkeypatch) -> None:
+    from handmotion.observe.chunks import detect_stream
+    from handmotion.observe.video import Frame
+
+    scene = MovingHand(enters=3, found_from=7)
+    monkeypatch.setattr(hand_tracker, "MediaPipeHandDetector", lambda **kw: scene)
+    monkeypatch.setattr(hand_tracker, "LandmarkModel", lambda complexity: scene.landmarks)
+    frames_in = [Frame(f, f / 30.0, scene.image(f)) for f in range(10)]
+    options = dict(max_num_hands=1, search_interval=1)
+    result = detect_stream(frames_in, options, tta=False, tta_views=3, tta_gamma_px=4.0, seed=0, report=lambda n: None)
+    assert [len(dets) for dets in result.frames] == [0, 0, 0, 1, 1, 1, 1, 1, 1, 1] and result.n_recovered == 4
+    for f in range(3, 10):
+        np.testing.assert_allclose(result.frames[f][0].keypoints2d_px, scene.hand(f) + (3.0 if f == 7 else 0.0))
+        np.testing.assert_allclose(result.frames[f][0].keypoint_confidence, 0.9)
+    # with TTA the recovered detections get their own confidence from their own frame's crops
+    with_tta = detect_stream(frames_in, options, tta=True, tta_views=3, tta_gamma_px=4.0, seed=0, report=lambda n: None)
+    assert [len(dets) for dets in with_tta.frames] == [0, 0, 0, 1, 1, 1, 1, 1, 1, 1]
+    assert all(d.keypoint_confidence.shape == (21,) for dets in with_tta.frames for d in dets)
+
+
 def test_crop_tta_recovers_a_known_spread_from_turned_and_zoomed_crops() -> None:
     a, b = upright_hand((200.0, 200.0)), upright_hand((600.0, 200.0), 80.0)
     net = FakeLandmarks([a, b], offset=1.5)
