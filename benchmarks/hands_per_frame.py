@@ -3,10 +3,9 @@
 For each clip of ``../shared/data/videos`` (the ten ASL clips and human_hand_video.mp4), the
 tracker that ``handmotion detect`` runs (``hand_tracker.HandTracker``, the video protocol's
 detector settings ``video_protocol.DETECTOR_OPTIONS``) is run over every frame; printed per
-clip: the frames with 0, 1 and 2 hands (the detections the tracker adds to earlier frames, following
-a newly found hand back, counted on their frames), the frames on which the palm detector ran, and,
-where the tracker has them, the frames on which it ran again with the tracked hands painted out,
-the hands that found, and the detections added to earlier frames. With ``PYTHONPATH`` pointing at another checkout's ``src`` the same
+clip: the frames with 0, 1 and 2 hands, the frames on which the palm detector ran, and, where
+the tracker has them, the frames on which it ran again with the tracked hands painted out and
+the hands that found. With ``PYTHONPATH`` pointing at another checkout's ``src`` the same
 command counts that version's tracker (the before/after table in docs/video_frontend.md).
 
     PYTHONPATH=src python benchmarks/hands_per_frame.py [CLIP ...]
@@ -33,25 +32,21 @@ def main() -> None:
     paths = clip_paths(shared_data_root())
     names = args.clips or sorted(paths)
     print("| clip | frames | 0 hands | 1 hand | 2 hands | palm-detector frames | again, tracked hands painted out | "
-          "hands found so | recovered back | s |\n| --- | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: |")
+          "hands found so | s |\n| --- | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: |")
     totals = np.zeros(3, dtype=int)
     for name in names:
         t0 = time.perf_counter()
-        per_frame: list[int] = []
+        counts = np.zeros(3, dtype=int)
         with HandTracker(**DETECTOR_OPTIONS) as tracker:
             for frame in iter_frames(paths[name]):
-                per_frame.append(len(tracker(frame.image_rgb)))
-                for back, _ in getattr(tracker, "recovered", []):
-                    per_frame[-1 - back] += 1
+                counts[len(tracker(frame.image_rgb))] += 1
             beside = getattr(tracker, "n_beside_searches", "-")
             found = getattr(tracker, "n_found_beside", "-")
-            recovered = getattr(tracker, "n_recovered", "-")
             searches = tracker.n_searches
-        counts = np.bincount(per_frame, minlength=3)
         totals += counts
-        print(f"| {name} | {counts.sum()} | {counts[0]} | {counts[1]} | {counts[2]} | {searches} | {beside} | {found} | {recovered} | "
+        print(f"| {name} | {counts.sum()} | {counts[0]} | {counts[1]} | {counts[2]} | {searches} | {beside} | {found} | "
               f"{time.perf_counter() - t0:.1f} |", flush=True)
-    print(f"| all | {totals.sum()} | {totals[0]} | {totals[1]} | {totals[2]} | | | | | |")
+    print(f"| all | {totals.sum()} | {totals[0]} | {totals[1]} | {totals[2]} | | | | |")
 
 
 if __name__ == "__main__":

@@ -16,7 +16,6 @@ original stdout (anything else it prints goes to stderr): ``("progress", n)``, t
 
 from __future__ import annotations
 
-import collections
 import dataclasses
 import itertools
 import os
@@ -32,7 +31,7 @@ import numpy as np
 from tqdm import tqdm
 
 from handmotion.observe.detection import HandDetection
-from handmotion.observe.hand_tracker import BACKTRACK_FRAMES, HandTracker
+from handmotion.observe.hand_tracker import HandTracker
 from handmotion.observe.tta import confidence_from_sigma, crop_tta_sigma
 from handmotion.observe.video import Frame, iter_frames
 
@@ -65,8 +64,7 @@ class ChunkResult:
     hands the tracker merged as duplicates (``HandTracker.n_merged``), the frames on
     which the palm detector ran and its detections the landmark network did not confirm
     (``HandTracker.n_unconfirmed``), the frames on which it ran again with the tracked hands
-    painted out and the hands that found (``n_beside_searches``, ``n_found_beside``), and the
-    detections added to earlier frames by following newly found hands back (``n_recovered``)."""
+    painted out and the hands that found (``n_beside_searches``, ``n_found_beside``)."""
 
     frames: list[list[HandDetection]]
     times: list[float]
@@ -75,13 +73,11 @@ class ChunkResult:
     n_unconfirmed: int = 0
     n_beside_searches: int = 0
     n_found_beside: int = 0
-    n_recovered: int = 0
 
 
 #: ChunkResult's counters, each the HandTracker counter it is read from (summed over chunks).
 _COUNTERS = {"n_duplicates": "n_merged", "n_searches": "n_searches", "n_unconfirmed": "n_unconfirmed",
-             "n_beside_searches": "n_beside_searches", "n_found_beside": "n_found_beside",
-             "n_recovered": "n_recovered"}
+             "n_beside_searches": "n_beside_searches", "n_found_beside": "n_found_beside"}
 
 
 def default_workers(n_frames: int) -> int:
@@ -96,26 +92,17 @@ def detect_stream(frames_in: Iterable[Frame], tracker_options: dict[str, Any], t
     """Run the per-frame stages on ``frames_in`` (consecutive frames of one video, in
     order); ``tracker_options`` are ``HandTracker``'s; ``report(n)`` as frames are done."""
     result = ChunkResult([], [])
-    recent: collections.deque[Frame] = collections.deque(maxlen=BACKTRACK_FRAMES)  # the tracker's previous frames
-
-    def with_confidence(frame: Frame, detections: list[HandDetection], stream: int) -> list[HandDetection]:
-        if tta and detections:
-            rng = np.random.default_rng([seed, frame.index, stream] if stream else [seed, frame.index])
-            sigmas = crop_tta_sigma(frame.image_rgb, detections, tracker.landmarks, rng, tta_views)
-            confidences = [confidence_from_sigma(sigma, tta_gamma_px) for sigma in sigmas]
-        else:
-            confidences = [np.full(21, det.side_score) for det in detections]
-        return [dataclasses.replace(d, keypoint_confidence=c) for d, c in zip(detections, confidences)]
-
     with HandTracker(**tracker_options) as tracker:
         for frame in frames_in:
             detections = tracker(frame.image_rgb)
-            for back, det in tracker.recovered:  # hands found now, followed back into earlier frames
-                earlier = result.frames[len(result.frames) - back]
-                earlier += with_confidence(recent[-back], [det], len(earlier))
-            result.frames.append(with_confidence(frame, detections, 0))
+            if tta and detections:
+                rng = np.random.default_rng([seed, frame.index])
+                sigmas = crop_tta_sigma(frame.image_rgb, detections, tracker.landmarks, rng, tta_views)
+                confidences = [confidence_from_sigma(sigma, tta_gamma_px) for sigma in sigmas]
+            else:
+                confidences = [np.full(21, det.side_score) for det in detections]
+            result.frames.append([dataclasses.replace(d, keypoint_confidence=c) for d, c in zip(detections, confidences)])
             result.times.append(frame.time_s)
-            recent.append(frame)
             if len(result.frames) % PROGRESS_EVERY == 0:
                 report(PROGRESS_EVERY)
         for field, counter in _COUNTERS.items():

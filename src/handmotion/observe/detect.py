@@ -285,7 +285,6 @@ def detect(
         "palm_detections_unconfirmed": detected.n_unconfirmed,
         "palm_detector_frames_beside_tracked": detected.n_beside_searches,
         "hands_found_beside_tracked": detected.n_found_beside,
-        "detections_recovered_back": detected.n_recovered,
         "detection_seconds": round(elapsed, 3), "detection_fps": round(len(frames) / elapsed, 2),
         "tracks": [{
             "track_id": o.track_id, "file": f"track_{o.track_id}.npz", "side": o.side,

@@ -36,18 +36,6 @@ video) that second search doubles the palm detector's cost, so after
 hands tracked, it runs on every ``BESIDE_BACKOFF``-th search frame only, until that
 number changes (a hand lost or found).
 
-A hand a search finds is often in view some frames before: the palm detector misses a
-hand that moves fast or comes out from behind something, and between searches (every
-``search_interval`` frames while a hand is missing) nothing looks for it, while the
-landmark network on a crop near the hand would read it. So each hand a search adds is
-followed back through the ``BACKTRACK_FRAMES`` frames before it, as tracking follows
-it forward: the landmark network on the crop that the later frame's keypoints give,
-one frame at a time, while its hand presence stays at least ``min_tracking_confidence``,
-the frame shows fewer than ``max_num_hands`` hands and the read is not a hand already
-detected there. What it reads is added to those earlier frames (``recovered``, counted
-in ``n_recovered``); the caller, which has already been given those frames' detections,
-adds them.
-
 A search's detections that coincide with a tracked hand (mean keypoint distance below
 ``DUPLICATE_DISTANCE`` hand sizes) are dropped in favour of the tracked one, as
 MediaPipe's graph prefers tracked crops over new palm detections; tracked hands that
@@ -59,7 +47,6 @@ The calls depend on each other: one tracker sees the frames of one video in orde
 
 from __future__ import annotations
 
-import collections
 from typing import Any
 
 import cv2
@@ -72,7 +59,7 @@ from handmotion.observe.tracking import DUPLICATE_DISTANCE, keypoint_distance
 
 #: Names what this tracker computes; caches of its detections key on it (change it when
 #: the detections it gives change).
-TRACKER_ID = "landmark-network-tracker-5"
+TRACKER_ID = "landmark-network-tracker-4"
 #: Frames between palm-detector searches while fewer than the maximum of hands are tracked.
 DEFAULT_SEARCH_INTERVAL = 5
 #: The second search paints each tracked hand's keypoint hull out, grown about its mean vertex by this fraction.
@@ -83,9 +70,6 @@ MASK_RGB = (120, 120, 120)
 BESIDE_PATIENCE = 3
 #: ... one on every this many search frames (while the number of tracked hands stays the same).
 BESIDE_BACKOFF = 4
-#: A hand a search finds is followed back through at most this many earlier frames (0.5 s
-#: at 30 fps; the tracker holds that many frames' images).
-BACKTRACK_FRAMES = 15
 
 
 def paint_out(image_rgb: np.ndarray, hands: list[HandDetection], growth: float = MASK_GROWTH) -> np.ndarray:
@@ -156,15 +140,8 @@ class HandTracker:
         self.n_beside_searches = 0
         #: Hands so far found by those searches (and kept).
         self.n_found_beside = 0
-        #: Detections the tracker added so far to earlier frames, following new hands back.
-        self.n_recovered = 0
-        #: What the last call added to earlier frames: (frames back, >= 1; detection), in the order found.
-        self.recovered: list[tuple[int, HandDetection]] = []
         self._beside_misses = 0  # second searches in a row that found nothing, since the number of hands changed
         self._beside_wait = 0  # search frames since the last second search, once backed off
-        # the previous frames, oldest first: (image, the hands detected in it, recovered ones included)
-        self._history: collections.deque[tuple[np.ndarray, list[HandDetection]]] = collections.deque(
-            maxlen=BACKTRACK_FRAMES)
 
     def __call__(self, image_rgb: np.ndarray) -> list[HandDetection]:
         tracked: list[HandDetection] = []
@@ -180,7 +157,6 @@ class HandTracker:
                     tracked.append(det)
                 else:
                     self.n_merged += 1
-        n_followed = len(tracked)
         self._since_search += 1
         if len(tracked) < self.max_num_hands and (not tracked or lost or self._since_search >= self.search_interval):
             self.n_searches += 1
@@ -192,29 +168,7 @@ class HandTracker:
         if len(tracked) != len(self._rois):  # a hand lost or found: the second search starts afresh
             self._beside_misses = self._beside_wait = 0
         self._rois = [roi_from_keypoints(d.keypoints2d_px) for d in tracked]
-        self.recovered = []
-        for det in tracked[n_followed:]:
-            self._follow_back(det)
-        self._history.append((image_rgb, list(tracked)))
         return tracked
-
-    def _follow_back(self, det: HandDetection) -> None:
-        """Follow the newly found ``det`` back through the previous frames (module
-        docstring), adding what the landmark network reads there to ``recovered``."""
-        keypoints = det.keypoints2d_px
-        for back, (image, hands) in enumerate(reversed(self._history), start=1):
-            if len(hands) >= self.max_num_hands:
-                return
-            out = self.landmarks(image, [roi_from_keypoints(keypoints)])
-            if out.presence[0] < self.min_tracking_confidence:
-                return
-            found = detection_from_landmarks(out, 0)
-            if not _is_new(found, hands):
-                return
-            hands.append(found)
-            self.recovered.append((back, found))
-            self.n_recovered += 1
-            keypoints = found.keypoints2d_px
 
     def _beside_due(self) -> bool:
         """Whether this search frame runs the second search: always until ``BESIDE_PATIENCE``
@@ -263,8 +217,7 @@ class HandTracker:
                 "search_beside_tracked": f"again with the tracked hands painted out (hull grown by {MASK_GROWTH:g}), "
                                          "what it finds re-read by the landmark network; after "
                                          f"{BESIDE_PATIENCE} such searches in a row without a find, on one search "
-                                         f"frame in {BESIDE_BACKOFF} until the number of tracked hands changes",
-                "found_hands_followed_back": f"up to {BACKTRACK_FRAMES} frames, by the landmark network"}
+                                         f"frame in {BESIDE_BACKOFF} until the number of tracked hands changes"}
 
     def close(self) -> None:
         self._search.close()
