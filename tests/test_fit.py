@@ -64,7 +64,7 @@ def test_initialisation_from_keypoints_alone(sim, model):
                                init_present=None)
     init = initialize(bare, model)
     assert init.source == "keypoints2d"
-    present = torch.from_numpy(obs.present.copy())  # Observations' arrays are read-only
+    present = torch.tensor(obs.present)
     z_true = sim.motion_cam.transl[present, 2].numpy()
     rel_err = np.abs(init.motion.transl[present, 2].numpy() - z_true) / z_true
     # A coarse fallback (a flat palm is a weak PnP target under 2 px noise): depth
@@ -138,7 +138,7 @@ def test_mirrored_observations_project_consistently(sim, model):
 
 def test_per_frame_method_marks_missing_frames_invalid(sim, model):
     res = fit(sim.observations, config=quick("per-frame"), model=model)
-    assert torch.equal(res.motion.valid, torch.from_numpy(sim.observations.present.copy()))
+    assert torch.equal(res.motion.valid, torch.tensor(sim.observations.present))
     assert res.stages == []
 
 
@@ -363,12 +363,12 @@ def test_gap_pose_slerp_returns_slerp_between_the_fitted_poses(sim, model):
     from handmotion.geometry.interpolate import fill_gaps_axis_angle
 
     obs = sim.observations.replace(landmarks3d=sim.joints_cam.numpy().copy())
-    has = torch.from_numpy(obs.confidence.copy()).sum(-1) > 0
+    ev = Evidence.from_observations(obs)
+    has = ev.confidence.sum(-1) > 0
     fitted, slerped = (fit(obs, config=dataclasses.replace(quick("hmp", (5, 10)), gap_pose=g), model=model).motion.hand_pose
                        for g in ("fitted", "slerp"))
     assert torch.allclose(slerped[has], fitted[has])
-    times = Evidence.from_observations(obs).times_s
-    assert torch.allclose(slerped, fill_gaps_axis_angle(fitted, has, times), atol=1e-5)
+    assert torch.allclose(slerped, fill_gaps_axis_angle(fitted, has, ev.times_s), atol=1e-5)
     assert (slerped[~has] - fitted[~has]).abs().max() > 1e-3
     assert preset("default").gap_pose == preset("fast").gap_pose == "slerp" and preset("paper").gap_pose == "fitted"
 
