@@ -30,7 +30,7 @@ from __future__ import annotations
 
 import os
 
-import glm
+from pyglm import glm
 import numpy as np
 import torch
 from bvhio import BvhContainer, BvhJoint, writeBvh
