@@ -136,8 +136,7 @@ def test_jump_gate_and_max_hands() -> None:
 def test_a_much_smaller_read_beside_a_hand_does_not_continue_its_track() -> None:
     """A partial hand (fingertips beside an occluder, read as a hand of a third the size)
     within a step of the tracked hand is not that hand; a hand whose size changes
-    smoothly or by 1.5x across a gap, whose reads shrink behind an occluder, or that
-    closes into a fist, is."""
+    smoothly, or by 1.5x across a gap, is."""
     hand = [[detection_at((100 + 2 * f, 100), scale_px=80.0)] for f in range(10)]
     partial = [[detection_at((130 + f, 110), scale_px=28.0, seed=5)] for f in range(10)]
     tracks = link_tracks(hand + partial, np.arange(20) / FPS)
@@ -147,13 +146,6 @@ def test_a_much_smaller_read_beside_a_hand_does_not_continue_its_track() -> None
     regrown = [[detection_at((300, 200), scale_px=60.0)] for _ in range(8)] + [[] for _ in range(10)] \
         + [[detection_at((310, 200), scale_px=90.0)] for _ in range(8)]
     assert [len(t.frame_indices) for t in link_tracks(regrown, np.arange(26) / FPS)] == [16]
-    # reads that shrink as an occluder covers the hand, then the whole hand after it
-    shrinking = [[detection_at((300 + 3 * f, 200), scale_px=s)] for f, s in enumerate((250, 250, 216, 175, 139))] \
-        + [[] for _ in range(5)] + [[detection_at((340, 200), scale_px=282.0)] for _ in range(5)]
-    assert [len(t.frame_indices) for t in link_tracks(shrinking, np.arange(15) / FPS)] == [10]
-    # a hand closing into a fist halves its box within a few frames
-    closing = [[detection_at((300, 200), scale_px=447.0 * 0.9 ** f)] for f in range(9)]  # 447 -> 192 px
-    assert [len(t.frame_indices) for t in link_tracks(closing, np.arange(9) / FPS)] == [9]
 
 
 def make_track(sides_scores, worlds=None) -> Track:

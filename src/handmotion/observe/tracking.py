@@ -68,19 +68,12 @@ STITCH_SIDE_COST = 1.0
 #: ``OUTLIER_MAX_FRAMES`` consecutive detections.
 OUTLIER_JUMP = 1.0
 OUTLIER_MAX_FRAMES = 4
-#: A detection never continues a tracklet whose recent extent (the largest hand size,
-#: keypoint-box diagonal, of its last ``SIZE_MEMORY`` detections; of a later tracklet,
-#: its first) differs from the detection's (or that tracklet's) by more than this
-#: factor: a partial hand beside an occluder, read by the detector as a much smaller
-#: hand, does not continue a track. The largest, since partial reads only shrink a
-#: hand: a rendered hand read at 216, 175 and 139 px as the occluder covers it comes
-#: back at 282 px (the rendered tuning recording test-paddle-rightwards__right_17).
-#: Only the last few, since a fist's box is half an open hand's: the shared video's
-#: hand closes from 447 to 213 px within 10 frames. Between consecutive detections of
-#: the shared clean clips' tracks (gaps of up to ``MAX_GAP_S`` included) the largest
-#: ratio is 1.78.
+#: Two detections whose hand sizes (keypoint-box diagonals) differ by more than this
+#: factor are never one hand's consecutive detections: a partial hand beside an
+#: occluder, read by the detector as a much smaller hand, does not continue a track.
+#: Between consecutive detections of the shared clean clips' tracks (gaps of up to
+#: ``MAX_GAP_S`` included) the largest ratio is 1.78, the 99th percentile 1.28.
 MAX_SIZE_RATIO = 2.0
-SIZE_MEMORY = 3
 #: Tracks shorter than this many frames are reported and skipped, not fitted.
 MIN_FIT_FRAMES = 8
 
@@ -146,19 +139,13 @@ def suppress_duplicates(
 
 def _step_cost(a: HandDetection, b: HandDetection, dt: float, max_jump: float, max_speed: float) -> float:
     """Centroid step from ``a`` to ``b`` (``dt`` seconds later) over the largest plausible
-    one, ``max_jump + max_speed * dt`` hand sizes: <= 1 is a plausible motion of one hand."""
+    one, ``max_jump + max_speed * dt`` hand sizes: <= 1 is a plausible motion of one hand;
+    inf where their hand sizes differ by more than ``MAX_SIZE_RATIO``."""
+    sizes = sorted(max(d.scale_px, MIN_HAND_SCALE_PX) for d in (a, b))
+    if sizes[1] > MAX_SIZE_RATIO * sizes[0]:
+        return np.inf
     dist = np.linalg.norm(b.centroid_px - a.centroid_px) / max(a.scale_px, b.scale_px, MIN_HAND_SCALE_PX)
     return float(dist / (max_jump + max_speed * dt))
-
-
-def _extent(dets: Sequence[HandDetection]) -> float:
-    """Largest hand size of ``dets``, pixels (floored at ``MIN_HAND_SCALE_PX``)."""
-    return max(max(d.scale_px, MIN_HAND_SCALE_PX) for d in dets)
-
-
-def _sizes_agree(a_px: float, b_px: float) -> bool:
-    """Two hand sizes within ``MAX_SIZE_RATIO`` of each other."""
-    return max(a_px, b_px) <= MAX_SIZE_RATIO * min(a_px, b_px)
 
 
 def _link_frames(frames, times, max_hands: int, max_jump: float, max_speed: float, max_gap_s: float):
@@ -166,7 +153,7 @@ def _link_frames(frames, times, max_hands: int, max_jump: float, max_speed: floa
     seen within ``max_gap_s``, gated by ``_step_cost <= 1``, on the step cost (from the
     last detection, or from where the tracklet's last velocity carries it, whichever is
     nearer) plus ``SIDE_COST`` times the gap between the detection's and the tracklet's
-    recent mean P(right); never where their sizes disagree (``MAX_SIZE_RATIO``)."""
+    recent mean P(right)."""
     tracklets: list[tuple[list[int], list[HandDetection]]] = []
     live: list[int] = []
     for f, dets in enumerate(frames):
@@ -177,10 +164,7 @@ def _link_frames(frames, times, max_hands: int, max_jump: float, max_speed: floa
             idx, seq = tracklets[k]
             dt = times[f] - times[idx[-1]]
             p_right = np.mean([d.right_prob for d in seq[-SIDE_MEMORY:]])
-            extent = _extent(seq[-SIZE_MEMORY:])
             for c, det in enumerate(dets):
-                if not _sizes_agree(extent, _extent([det])):
-                    continue
                 step = _step_cost(seq[-1], det, dt, max_jump, max_speed)
                 if len(seq) > 1:  # constant-velocity prediction, for fast hands
                     rate = dt / max(times[idx[-1]] - times[idx[-2]], 1e-9)
@@ -236,16 +220,14 @@ def _stitch_cost(a, b, ea: tuple[float, float], eb: tuple[float, float], times, 
     """Cost of tracklet ``b`` continuing tracklet ``a`` (inf where it cannot): ``b`` starts
     after ``a`` ends, at most ``max_gap_s`` later, at a plausible step, their sides
     (``ea``, ``eb``: ``_side_evidence``) do not contradict each other
-    (``_sides_contradict``), their sizes agree (``MAX_SIZE_RATIO``: ``a``'s last and ``b``'s
-    first ``SIZE_MEMORY`` detections), and no frame of the gap already shows ``max_hands``
-    hands in ``others`` (per frame, the detections of the other tracklets). The cost is the step
+    (``_sides_contradict``), and no frame of the gap already shows ``max_hands`` hands in
+    ``others`` (per frame, the detections of the other tracklets). The cost is the step
     cost plus ``STITCH_SIDE_COST`` times the gap between their mean P(right)."""
     last, first = a[0][-1], b[0][0]
     dt = times[first] - times[last]
     if first <= last or dt > max_gap_s + 1e-9 or (others[last + 1 : first] >= max_hands).any():
         return np.inf
-    if _sides_contradict(ea, eb) or not _sizes_agree(_extent(a[1][-SIZE_MEMORY:]),
-                                                      _extent(b[1][:SIZE_MEMORY])):
+    if _sides_contradict(ea, eb):
         return np.inf
     step = _step_cost(a[1][-1], b[1][0], dt, max_jump, max_speed)
     if step > 1.0:
