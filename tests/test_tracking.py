@@ -133,21 +133,6 @@ def test_jump_gate_and_max_hands() -> None:
         link_tracks(crowded, np.arange(5) / FPS)
 
 
-def test_a_much_smaller_read_beside_a_hand_does_not_continue_its_track() -> None:
-    """A partial hand (fingertips beside an occluder, read as a hand of a third the size)
-    within a step of the tracked hand is not that hand; a hand whose size changes
-    smoothly, or by 1.5x across a gap, is."""
-    hand = [[detection_at((100 + 2 * f, 100), scale_px=80.0)] for f in range(10)]
-    partial = [[detection_at((130 + f, 110), scale_px=28.0, seed=5)] for f in range(10)]
-    tracks = link_tracks(hand + partial, np.arange(20) / FPS)
-    assert [t.frame_indices for t in tracks] == [tuple(range(10)), tuple(range(10, 20))]
-    approaching = [[detection_at((300, 200), scale_px=60.0 * 1.05 ** f)] for f in range(20)]  # 60 -> 152 px
-    assert [t.frame_indices for t in link_tracks(approaching, np.arange(20) / FPS)] == [tuple(range(20))]
-    regrown = [[detection_at((300, 200), scale_px=60.0)] for _ in range(8)] + [[] for _ in range(10)] \
-        + [[detection_at((310, 200), scale_px=90.0)] for _ in range(8)]
-    assert [len(t.frame_indices) for t in link_tracks(regrown, np.arange(26) / FPS)] == [16]
-
-
 def make_track(sides_scores, worlds=None) -> Track:
     worlds = worlds if worlds is not None else [None] * len(sides_scores)
     dets = tuple(detection_at((100, 100), s, p, world=w) for (s, p), w in zip(sides_scores, worlds))

@@ -68,12 +68,6 @@ STITCH_SIDE_COST = 1.0
 #: ``OUTLIER_MAX_FRAMES`` consecutive detections.
 OUTLIER_JUMP = 1.0
 OUTLIER_MAX_FRAMES = 4
-#: Two detections whose hand sizes (keypoint-box diagonals) differ by more than this
-#: factor are never one hand's consecutive detections: a partial hand beside an
-#: occluder, read by the detector as a much smaller hand, does not continue a track.
-#: Between consecutive detections of the shared clean clips' tracks (gaps of up to
-#: ``MAX_GAP_S`` included) the largest ratio is 1.78, the 99th percentile 1.28.
-MAX_SIZE_RATIO = 2.0
 #: Tracks shorter than this many frames are reported and skipped, not fitted.
 MIN_FIT_FRAMES = 8
 
@@ -139,11 +133,7 @@ def suppress_duplicates(
 
 def _step_cost(a: HandDetection, b: HandDetection, dt: float, max_jump: float, max_speed: float) -> float:
     """Centroid step from ``a`` to ``b`` (``dt`` seconds later) over the largest plausible
-    one, ``max_jump + max_speed * dt`` hand sizes: <= 1 is a plausible motion of one hand;
-    inf where their hand sizes differ by more than ``MAX_SIZE_RATIO``."""
-    sizes = sorted(max(d.scale_px, MIN_HAND_SCALE_PX) for d in (a, b))
-    if sizes[1] > MAX_SIZE_RATIO * sizes[0]:
-        return np.inf
+    one, ``max_jump + max_speed * dt`` hand sizes: <= 1 is a plausible motion of one hand."""
     dist = np.linalg.norm(b.centroid_px - a.centroid_px) / max(a.scale_px, b.scale_px, MIN_HAND_SCALE_PX)
     return float(dist / (max_jump + max_speed * dt))
 
