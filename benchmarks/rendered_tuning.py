@@ -7,7 +7,9 @@ The detections do not depend on the fit settings, so each recording is rendered 
 through ``pipeline.run`` once; the fitted track's Observations, ground truth and occluder
 mask are kept in ``--cache`` (a pickle per recording; the default folder is named after
 the tracker, ``hand_tracker.TRACKER_ID``, whose detections it holds) and every variant
-refits them.
+refits them. The pickles hold tracked Observations, so a change of the linking
+(``observe/tracking.py``) needs an empty ``--cache`` folder too: the folder's name does
+not change with it.
 Printed per variant, PA-MPJPE (mm) against the rendered motion's joints: the fit over all
 frames and over the occluded frames, on the tracks fitted as right hands (the rendered
 hand's side) and on all tracks, and the RA-MPJPE (wrist-rooted, so the hand's orientation
